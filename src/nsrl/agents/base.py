@@ -1,0 +1,168 @@
+"""The agent interface the runner drives, and the context strategies that variants plug in.
+
+An agent sees the env only through :class:`EnvSpec` and the gymnasium step results. What an
+agent conditions its policy on besides the observation (nothing for ``sac``, the true ``v`` for
+``oracle``, an inferred ``v`` for ``tde-ogd``, a recurrent summary for ``lstm-sac``) is a
+:class:`Context`: the runner never needs to know which.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from nsrl.errors import UsageError
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """Shapes and bounds an agent is built for."""
+
+    obs_dim: int
+    act_dim: int
+    act_low: np.ndarray
+    act_high: np.ndarray
+    hidden_names: tuple[str, ...]
+    hidden_low: np.ndarray
+    hidden_high: np.ndarray
+
+    @classmethod
+    def from_env(cls, env: gym.Env) -> EnvSpec:
+        obs_space, act_space = env.observation_space, env.action_space
+        if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+            raise UsageError(f"nsrl agents need a flat Box observation space, got {obs_space}")
+        if not isinstance(act_space, gym.spaces.Box) or len(act_space.shape) != 1:
+            raise UsageError(f"nsrl agents need a flat Box (continuous) action space, got {act_space}")
+        if not (np.all(np.isfinite(act_space.low)) and np.all(np.isfinite(act_space.high))):
+            raise UsageError("nsrl agents need a bounded action space")
+        names = tuple(env.get_wrapper_attr("hidden_names"))
+        return cls(
+            obs_dim=int(obs_space.shape[0]),
+            act_dim=int(act_space.shape[0]),
+            act_low=act_space.low.astype(np.float32),
+            act_high=act_space.high.astype(np.float32),
+            hidden_names=names,
+            hidden_low=np.asarray(env.get_wrapper_attr("hidden_low"), dtype=np.float32),
+            hidden_high=np.asarray(env.get_wrapper_attr("hidden_high"), dtype=np.float32),
+        )
+
+    def to_env_action(self, act_A: np.ndarray) -> np.ndarray:
+        """Map a squashed action in [-1, 1] to the env's bounds."""
+        return self.act_low + 0.5 * (act_A + 1.0) * (self.act_high - self.act_low)
+
+
+class Context(ABC):
+    """What the policy sees besides the observation; updated once per transition."""
+
+    dim: int = 0
+
+    @abstractmethod
+    def reset(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        """The context at the start of an episode."""
+
+    @abstractmethod
+    def step(
+        self, obs: np.ndarray, act: np.ndarray, rew: float, next_obs: np.ndarray, info: dict[str, Any]
+    ) -> np.ndarray:
+        """The context after transition ``(obs, act, rew, next_obs)``."""
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        del state
+
+
+class NoContext(Context):
+    """Plain SAC: the observation alone."""
+
+    dim = 0
+    _empty = np.zeros(0, dtype=np.float32)
+
+    def reset(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        return self._empty
+
+    def step(self, obs, act, rew, next_obs, info) -> np.ndarray:  # type: ignore[override]
+        return self._empty
+
+
+class OracleContext(Context):
+    """The true hidden parameter ``info["hidden"]`` scaled to [-1, 1] (an upper bound)."""
+
+    def __init__(self, spec: EnvSpec) -> None:
+        self.dim = len(spec.hidden_names)
+        self._mid = (spec.hidden_high + spec.hidden_low) / 2
+        self._half = (spec.hidden_high - spec.hidden_low) / 2
+
+    def _scaled(self, info: dict[str, Any]) -> np.ndarray:
+        return ((np.asarray(info["hidden"], dtype=np.float32) - self._mid) / self._half).astype(
+            np.float32
+        )
+
+    def reset(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        return self._scaled(info)
+
+    def step(self, obs, act, rew, next_obs, info) -> np.ndarray:  # type: ignore[override]
+        return self._scaled(info)
+
+
+class Agent(ABC):
+    """What the runner calls. One instance acts in one env at a time.
+
+    Per episode: :meth:`begin_episode`, then per step :meth:`act`, ``env.step``, :meth:`observe`,
+    :meth:`update`. ``act(explore=True)`` returns uniform random actions until the agent's
+    ``learning_starts``; evaluation calls ``act(explore=False)``, which is deterministic.
+    """
+
+    name: ClassVar[str]
+
+    @abstractmethod
+    def begin_episode(self, obs: np.ndarray, info: dict[str, Any]) -> None: ...
+
+    @abstractmethod
+    def act(self, explore: bool = True) -> np.ndarray: ...
+
+    @abstractmethod
+    def observe(
+        self,
+        action: np.ndarray,
+        reward: float,
+        next_obs: np.ndarray,
+        terminated: bool,
+        truncated: bool,
+        info: dict[str, Any],
+        learn: bool = True,
+    ) -> None: ...
+
+    @abstractmethod
+    def update(self) -> None:
+        """Gradient steps due after the latest transition (none before learning starts)."""
+
+    @abstractmethod
+    def stats(self) -> dict[str, float]:
+        """Latest training statistics, namespaced (``train/critic_loss``); may sync tensors."""
+
+    @abstractmethod
+    def state_dict(self) -> dict[str, Any]: ...
+
+    @abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+AgentFactory = Callable[[EnvSpec, Any, int], Agent]
+AGENTS: dict[str, AgentFactory] = {}
+
+
+def register_agent(name: str, factory: AgentFactory) -> None:
+    AGENTS[name] = factory
+
+
+def make_agent(name: str, spec: EnvSpec, config: Any, seed: int) -> Agent:
+    if name not in AGENTS:
+        raise UsageError(f"unknown agent {name!r}; choose from {', '.join(sorted(AGENTS))}")
+    return AGENTS[name](spec, config, seed)

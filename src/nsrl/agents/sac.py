@@ -1,0 +1,256 @@
+"""Soft Actor-Critic (Haarnoja et al. 2018) with twin Q, target networks and automatic entropy.
+
+Split as the anchors do: :class:`SACLearner` owns networks, optimizers and the update;
+:class:`SACAgent` owns acting, the replay buffer and the context strategy (what the policy sees
+besides the observation). ``sac`` and ``oracle`` differ only in their context.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from nsrl.agents.base import Agent, Context, EnvSpec, NoContext, OracleContext, register_agent
+from nsrl.agents.buffers import Batch, ReplayBuffer
+from nsrl.agents.networks import TanhGaussianActor, TwinQ
+from nsrl.agents.sac_losses import actor_loss, alpha_loss, critic_loss
+from nsrl.optim.flat import FlatAdam
+
+OptimizerFactory = Callable[[Iterable[nn.Parameter], float], torch.optim.Optimizer]
+
+
+@dataclass
+class SACConfig:
+    """SAC hyperparameters (defaults follow Haarnoja et al. 2018 and SB3)."""
+
+    hidden_sizes: list[int] = field(default_factory=lambda: [256, 256])
+    """Units per hidden layer of the actor and of each Q-network."""
+    batch_size: int = 256
+    """Transitions per gradient step."""
+    lr: float = 3e-4
+    """Adam learning rate for actor, critics and entropy temperature."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak factor of the target critics."""
+    buffer_size: int = 1_000_000
+    """Replay capacity (transitions); preallocated."""
+    learning_starts: int = 1000
+    """Env steps of uniform random actions before learning."""
+    updates_per_step: int = 1
+    """Gradient steps per env step."""
+    init_alpha: float = 1.0
+    """Initial entropy temperature."""
+    target_entropy: float | None = None
+    """Entropy target; None means -action_dim."""
+    compile: bool = False
+    """torch.compile the update (faster for long runs, ~1 min of compile at start)."""
+
+
+def adam(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:
+    """Adam on one flat parameter buffer (see :mod:`nsrl.optim.flat` for why)."""
+    return FlatAdam(params, lr=lr)
+
+
+class SACLearner:
+    """Networks, optimizers and one gradient step. ``make_optimizer`` picks the update rule."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        cfg: SACConfig,
+        make_optimizer: OptimizerFactory = adam,
+    ) -> None:
+        self.cfg = cfg
+        self.actor = TanhGaussianActor(obs_dim, act_dim, cfg.hidden_sizes)
+        self.critic = TwinQ(obs_dim, act_dim, cfg.hidden_sizes)
+        self.critic_target = TwinQ(obs_dim, act_dim, cfg.hidden_sizes)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.init_alpha))))
+        self.target_entropy = (
+            -float(act_dim) if cfg.target_entropy is None else float(cfg.target_entropy)
+        )
+        self.actor_opt = make_optimizer(self.actor.parameters(), cfg.lr)
+        self.critic_opt = make_optimizer(self.critic.parameters(), cfg.lr)
+        self.alpha_opt = adam([self.log_alpha], cfg.lr)
+        self._critic_params = list(self.critic.parameters())
+        self._target_params = list(self.critic_target.parameters())
+        self._step = torch.compile(self._update) if cfg.compile else self._update
+
+    def update(self, batch: Batch) -> torch.Tensor:
+        """One SAC step; returns stats ``[critic_loss, actor_loss, alpha, q_mean, entropy]``."""
+        return self._step(batch)
+
+    def _update(self, batch: Batch) -> torch.Tensor:
+        alpha = self.log_alpha.detach().exp()
+
+        c_loss, q_mean = critic_loss(
+            batch, self.actor, self.critic, self.critic_target, alpha, self.cfg.gamma
+        )
+        self.critic_opt.zero_grad(set_to_none=True)
+        c_loss.backward()
+        self.critic_opt.step()
+
+        # Freeze the critic so the actor's backward computes no critic weight gradients.
+        for p in self._critic_params:
+            p.requires_grad_(False)
+        a_loss, logp_B = actor_loss(batch.obs_BO, self.actor, self.critic, alpha)
+        self.actor_opt.zero_grad(set_to_none=True)
+        a_loss.backward()
+        self.actor_opt.step()
+        for p in self._critic_params:
+            p.requires_grad_(True)
+
+        t_loss = alpha_loss(self.log_alpha, logp_B, self.target_entropy)
+        self.alpha_opt.zero_grad(set_to_none=True)
+        t_loss.backward()
+        self.alpha_opt.step()
+
+        with torch.no_grad():
+            torch._foreach_lerp_(self._target_params, self._critic_params, self.cfg.tau)
+        return torch.stack([c_loss.detach(), a_loss.detach(), alpha, q_mean, -logp_B.detach().mean()])
+
+    STAT_NAMES = ("critic_loss", "actor_loss", "alpha", "q_mean", "entropy")
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "alpha_opt": self.alpha_opt.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.alpha_opt.load_state_dict(state["alpha_opt"])
+
+
+class SACAgent(Agent):
+    """SAC acting on ``concat(obs, context)``; ``context`` decides what else the policy sees."""
+
+    name = "sac"
+
+    def __init__(
+        self,
+        spec: EnvSpec,
+        cfg: SACConfig,
+        seed: int,
+        context: Context | None = None,
+        make_optimizer: OptimizerFactory = adam,
+    ) -> None:
+        self.spec, self.cfg = spec, cfg
+        self.context = context if context is not None else NoContext()
+        in_dim = spec.obs_dim + self.context.dim
+        self.learner = SACLearner(in_dim, spec.act_dim, cfg, make_optimizer)
+        self.buffer = ReplayBuffer(cfg.buffer_size, in_dim, spec.act_dim, seed)
+        self.rng = np.random.default_rng([seed, 0xAC7])
+        self.env_steps = 0
+        self.updates = 0
+        self._obs: np.ndarray | None = None
+        self._ctx = np.zeros(0, dtype=np.float32)
+        self._act = np.zeros(spec.act_dim, dtype=np.float32)
+        self._aug: np.ndarray | None = None
+        self._stats: torch.Tensor | None = None
+
+    def _augment(self, obs: np.ndarray, ctx: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.asarray(obs, dtype=np.float32).reshape(-1), ctx]).astype(
+            np.float32, copy=False
+        )
+
+    def begin_episode(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        self._obs = obs
+        self._ctx = self.context.reset(obs, info)
+        self._aug = self._augment(obs, self._ctx)
+
+    def act(self, explore: bool = True) -> np.ndarray:
+        assert self._aug is not None, "begin_episode() first"
+        if explore and self.env_steps < self.cfg.learning_starts:
+            a = self.rng.uniform(-1.0, 1.0, self.spec.act_dim).astype(np.float32)
+        else:
+            with torch.inference_mode():
+                obs_1O = torch.from_numpy(self._aug).unsqueeze(0)
+                if explore:
+                    a_t = self.learner.actor.sample(obs_1O)[0]
+                else:
+                    a_t = self.learner.actor.deterministic(obs_1O)
+                a = a_t[0].numpy()
+        self._act = a
+        return self.spec.to_env_action(a)
+
+    def observe(
+        self,
+        action: np.ndarray,
+        reward: float,
+        next_obs: np.ndarray,
+        terminated: bool,
+        truncated: bool,
+        info: dict[str, Any],
+        learn: bool = True,
+    ) -> None:
+        del action  # the squashed action from act() is what the critic learns on
+        next_ctx = self.context.step(self._obs, self._act, reward, next_obs, info)
+        next_aug = self._augment(next_obs, next_ctx)
+        if learn:
+            self.buffer.add(self._aug, self._act, reward, next_aug, terminated)
+            self.env_steps += 1
+        self._obs, self._ctx, self._aug = next_obs, next_ctx, next_aug
+
+    def update(self) -> None:
+        if self.env_steps < self.cfg.learning_starts or len(self.buffer) < self.cfg.batch_size:
+            return
+        for _ in range(self.cfg.updates_per_step):
+            self._stats = self.learner.update(self.buffer.sample(self.cfg.batch_size))
+            self.updates += 1
+
+    def stats(self) -> dict[str, float]:
+        if self._stats is None:
+            return {}
+        values = self._stats.tolist()
+        return {f"train/{k}": v for k, v in zip(SACLearner.STAT_NAMES, values, strict=True)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "learner": self.learner.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "context": self.context.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "env_steps": self.env_steps,
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.learner.load_state_dict(state["learner"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.context.load_state_dict(state["context"])
+        self.rng.bit_generator.state = state["rng"]
+        self.env_steps = int(state["env_steps"])
+        self.updates = int(state["updates"])
+
+
+class OracleAgent(SACAgent):
+    """SAC that also sees the true hidden parameter: the upper bound for inference methods."""
+
+    name = "oracle"
+
+    def __init__(self, spec: EnvSpec, cfg: SACConfig, seed: int) -> None:
+        super().__init__(spec, cfg, seed, context=OracleContext(spec))
+
+
+register_agent("sac", lambda spec, cfg, seed: SACAgent(spec, cfg, seed))
+register_agent("oracle", lambda spec, cfg, seed: OracleAgent(spec, cfg, seed))

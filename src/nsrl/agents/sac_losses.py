@@ -1,0 +1,52 @@
+"""SAC losses as plain functions: they return tensors, the learner owns backward and step.
+
+Keeping losses free of optimizer calls is what lets a variant put a gradient transform (the
+paper's sliding-window OGD, eq. 13) between ``backward()`` and ``step()`` without subclassing.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from nsrl.agents.buffers import Batch
+from nsrl.agents.networks import TanhGaussianActor, TwinQ
+
+
+def critic_loss(
+    batch: Batch,
+    actor: TanhGaussianActor,
+    critic: TwinQ,
+    critic_target: TwinQ,
+    alpha: torch.Tensor,
+    gamma: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Soft Bellman error of both Qs against the clipped double-Q target.
+
+    Returns ``(loss, q_KB.mean())``; the target is built without gradient.
+    """
+    with torch.no_grad():
+        next_act_BA, next_logp_B = actor.sample(batch.next_obs_BO)
+        next_q_B = critic_target(batch.next_obs_BO, next_act_BA).min(dim=0).values
+        soft_v_B = next_q_B - alpha * next_logp_B
+        target_B = batch.rew_B + gamma * (1.0 - batch.terminated_B) * soft_v_B
+    q_KB = critic(batch.obs_BO, batch.act_BA)
+    # Sum over the two Qs, mean over the batch: each Q gets the usual MSE gradient.
+    loss = 0.5 * (q_KB - target_B).pow(2).mean(dim=1).sum()
+    return loss, q_KB.detach().mean()
+
+
+def actor_loss(
+    obs_BO: torch.Tensor, actor: TanhGaussianActor, critic: TwinQ, alpha: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``E[alpha * log pi(a|s) - min_k Q_k(s, a)]``; returns ``(loss, logp_B)``.
+
+    The caller freezes the critic's parameters, so only the actor receives gradients.
+    """
+    act_BA, logp_B = actor.sample(obs_BO)
+    q_B = critic(obs_BO, act_BA).min(dim=0).values
+    return (alpha * logp_B - q_B).mean(), logp_B
+
+
+def alpha_loss(log_alpha: torch.Tensor, logp_B: torch.Tensor, target_entropy: float) -> torch.Tensor:
+    """Automatic entropy tuning: drive the policy's entropy toward ``target_entropy``."""
+    return -(log_alpha * (logp_B.detach() + target_entropy)).mean()

@@ -1,0 +1,190 @@
+"""The ``nsrl`` command line. Every user error is one line on stderr and exit status 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from nsrl.errors import UsageError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, not usage + message
+        raise UsageError(message)
+
+
+def _parse_value(text: str) -> Any:
+    """``--env-kwarg``/``--set`` values: a TOML literal (number, bool, list, string) or bare text."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _key_value(text: str, flag: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise UsageError(f"bad {flag} {text!r}: expected KEY=VALUE")
+    return key.strip(), _parse_value(value.strip())
+
+
+def _task(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise UsageError(f"bad --task {text!r}: expected comma-separated numbers, e.g. 0.5,-0.2") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="nsrl", description="RL in non-stationary environments (TDE + OGD and baselines)")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    t = sub.add_parser("train", help="train one run (or --resume one)")
+    t.add_argument("--env", help="nsrl env id (see `nsrl envs`) or any gymnasium id")
+    t.add_argument("--agent", help="sac | oracle")
+    t.add_argument("--steps", type=int, help="env steps of training")
+    t.add_argument("--seed", type=int)
+    t.add_argument("--out", type=Path, help="run folder to create")
+    t.add_argument("--dynamics", help="task dynamics: low|high or a change probability")
+    t.add_argument("--uncertainty", help="task uncertainty: low|mid|high or an autocorrelation")
+    t.add_argument("--hidden", action="append", metavar="NAME=LOW:HIGH",
+                   help="a hidden parameter to vary (repeatable)")
+    t.add_argument("--task", type=str, metavar="V1,V2,..", help="fix the hidden parameter (a fixed task)")
+    t.add_argument("--reset-each-episode", action="store_true", default=None,
+                   help="redraw the hidden value at every reset")
+    t.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE", help="base env keyword")
+    t.add_argument("--config", type=Path, help="TOML file of settings (flags override it)")
+    t.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="any config value, e.g. sac.batch_size=128 (repeatable)")
+    t.add_argument("--checkpoint-every", type=int)
+    t.add_argument("--eval-every", type=int)
+    t.add_argument("--eval-episodes", type=int)
+    t.add_argument("--threads", type=int)
+    t.add_argument("--force", action="store_true", help="overwrite a run already in --out")
+    t.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR")
+
+    e = sub.add_parser("eval", help="evaluate a run's latest checkpoint (JSON on stdout)")
+    e.add_argument("run", type=Path)
+    e.add_argument("--episodes", type=int, default=10)
+    e.add_argument("--seed", type=int)
+
+    sub.add_parser("envs", help="list nsrl envs and their hidden parameters")
+
+    pl = sub.add_parser("plot", help="learning curves of runs")
+    pl.add_argument("runs", type=Path, nargs="+")
+    pl.add_argument("--out", type=Path, required=True)
+    pl.add_argument("--title")
+    pl.add_argument("--phase", choices=["train", "eval"], default="train")
+    return p
+
+
+def _train_config(a: argparse.Namespace) -> Any:
+    from nsrl.experiments.config import RunConfig, from_dict, load_config, to_dict
+
+    cfg = load_config(a.config) if a.config else RunConfig()
+    data = to_dict(cfg)
+    flags = {
+        ("agent",): a.agent,
+        ("env", "id"): a.env,
+        ("env", "dynamics"): a.dynamics,
+        ("env", "uncertainty"): a.uncertainty,
+        ("env", "hidden"): a.hidden,
+        ("env", "task"): _task(a.task) if a.task else None,
+        ("env", "reset_each_episode"): a.reset_each_episode,
+        ("train", "steps"): a.steps,
+        ("train", "seed"): a.seed,
+        ("train", "checkpoint_every"): a.checkpoint_every,
+        ("train", "eval_every"): a.eval_every,
+        ("train", "eval_episodes"): a.eval_episodes,
+        ("train", "threads"): a.threads,
+    }
+    for path, value in flags.items():
+        if value is not None:
+            node = data
+            for k in path[:-1]:
+                node = node.setdefault(k, {})
+            node[path[-1]] = value
+    for kv in a.env_kwarg or []:
+        key, value = _key_value(kv, "--env-kwarg")
+        data["env"].setdefault("kwargs", {})[key] = value
+    for kv in a.set or []:
+        key, value = _key_value(kv, "--set")
+        *sections, leaf = key.split(".")
+        node = data
+        for s in sections:
+            if not isinstance(node.get(s), dict):
+                raise UsageError(f"bad --set {kv!r}: no config section {s!r}")
+            node = node[s]
+        node[leaf] = value
+    return from_dict(RunConfig, data)
+
+
+def cmd_train(a: argparse.Namespace) -> int:
+    from nsrl.experiments import runner
+
+    if a.resume is not None:
+        given = [f for f in ("env", "agent", "steps", "seed", "out", "config") if getattr(a, f)]
+        if given:
+            raise UsageError(f"--resume takes the run's own config; drop --{given[0]}")
+        out = runner.resume(a.resume)
+    else:
+        if a.out is None:
+            raise UsageError("train needs --out DIR (or --resume DIR)")
+        out = runner.start(_train_config(a), a.out, force=a.force)
+    print(f"run folder: {out}")
+    return 0
+
+
+def cmd_eval(a: argparse.Namespace) -> int:
+    from nsrl.experiments.runner import eval_run
+
+    print(json.dumps(eval_run(a.run, a.episodes, a.seed), indent=2))
+    return 0
+
+
+def cmd_envs(a: argparse.Namespace) -> int:
+    from nsrl.envs.hidden import DYNAMICS_PRESETS, UNCERTAINTY_PRESETS
+    from nsrl.envs.registration import NSRL_ENVS
+
+    for env in NSRL_ENVS.values():
+        cls = env.load()
+        print(f"{env.id}  {env.description}")
+        for name, (low, high) in cls.HIDDEN_PARAMS.items():
+            mark = "*" if name in cls.DEFAULT_HIDDEN else " "
+            print(f"   {mark} {name} = {low:g}:{high:g}")
+    print("(* = varied by default; any gymnasium id works too, with --hidden NAME=LOW:HIGH)")
+    print(f"--dynamics presets (change probability): {DYNAMICS_PRESETS}")
+    print(f"--uncertainty presets (autocorrelation): {UNCERTAINTY_PRESETS}")
+    return 0
+
+
+def cmd_plot(a: argparse.Namespace) -> int:
+    from nsrl.experiments.figures import plot_runs
+
+    out = plot_runs(a.runs, a.out, title=a.title, phase=a.phase)
+    print(f"wrote {out}")
+    return 0
+
+
+COMMANDS = {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs, "plot": cmd_plot}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return COMMANDS[args.command](args)
+    except UsageError as e:
+        print(f"nsrl: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("nsrl: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,90 @@
+"""Learning curves from run folders: one line per agent, mean and spread over seeds."""
+
+from __future__ import annotations
+
+import csv
+import tomllib
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from nsrl.errors import UsageError
+
+
+def read_metrics(run: Path, phase: str = "train") -> tuple[np.ndarray, np.ndarray]:
+    """``(step, return)`` arrays of one run's rows of ``phase``."""
+    path = run / "metrics.csv"
+    if not path.is_file():
+        raise UsageError(f"{run} holds no metrics.csv")
+    steps, returns = [], []
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            if row.get("phase", "train") == phase:
+                steps.append(int(row["step"]))
+                returns.append(float(row["return"]))
+    return np.asarray(steps), np.asarray(returns)
+
+
+def run_label(run: Path) -> str:
+    cfg_path = run / "config.toml"
+    if cfg_path.is_file():
+        return str(tomllib.loads(cfg_path.read_text()).get("agent", run.name))
+    return run.name
+
+
+def binned_curve(steps: np.ndarray, returns: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Mean episode return per step bin, carried forward over bins with no finished episode."""
+    idx = np.clip(np.searchsorted(edges, steps, side="right") - 1, 0, len(edges) - 2)
+    curve = np.full(len(edges) - 1, np.nan)
+    for b in range(len(edges) - 1):
+        sel = returns[idx == b]
+        if sel.size:
+            curve[b] = sel.mean()
+        elif b > 0:
+            curve[b] = curve[b - 1]
+    return curve
+
+
+def plot_runs(
+    runs: list[Path], out: Path, title: str | None = None, phase: str = "train", bins: int = 40
+) -> Path:
+    """Plot runs grouped by agent: mean over seeds, shaded +- one standard error."""
+    if out.suffix.lower() != ".png":
+        raise UsageError(f"--out must be a .png file, got {out}")
+    for r in runs:
+        if not r.is_dir():
+            raise UsageError(f"run folder {str(r)!r} not found")
+    data = {r: read_metrics(r, phase) for r in runs}
+    if all(len(s) == 0 for s, _ in data.values()):
+        raise UsageError(f"no {phase} rows in the given runs yet")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    max_step = max(int(s.max()) for s, _ in data.values() if len(s))
+    edges = np.linspace(0, max_step, bins + 1)
+    groups: dict[str, list[np.ndarray]] = defaultdict(list)
+    for r, (s, ret) in data.items():
+        if len(s):
+            groups[run_label(r)].append(binned_curve(s, ret, edges))
+    centers = (edges[:-1] + edges[1:]) / 2
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for label, curves in groups.items():
+        arr = np.vstack(curves)
+        mean = np.nanmean(arr, axis=0)
+        ax.plot(centers, mean, label=f"{label} (n={len(curves)})")
+        if len(curves) > 1:
+            se = np.nanstd(arr, axis=0) / np.sqrt(len(curves))
+            ax.fill_between(centers, mean - se, mean + se, alpha=0.25)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel(f"{phase} episode return")
+    ax.set_title(title or "learning curves")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out

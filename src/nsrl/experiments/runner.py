@@ -1,0 +1,298 @@
+"""One run: build env and agent, train, evaluate, checkpoint, resume.
+
+The run folder is the unit (as in Dopamine): ``config.toml`` (fully resolved), ``metrics.csv``,
+TensorBoard events under ``tb/`` and ``checkpoints/``. Checkpoints are taken at the first episode
+end after every ``checkpoint_every`` steps, where the env holds no mid-episode state, so a resumed
+run continues *exactly* as an uninterrupted one would (same ``metrics.csv``).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from nsrl.agents import Agent, EnvSpec, make_agent
+from nsrl.envs.registration import make_env
+from nsrl.errors import UsageError
+from nsrl.experiments.checkpoint import env_state, load_env_state, load_latest, save_checkpoint
+from nsrl.experiments.config import RunConfig, dump_config, load_config
+from nsrl.experiments.logger import MetricsCSV, Progress, TensorBoard
+
+EnvFactory = Callable[[], gym.Env]
+EVAL_SEED_OFFSET = 1_000_003
+RUN_FILES = ("config.toml", "metrics.csv", "checkpoints")
+
+
+def env_factory(cfg: RunConfig) -> EnvFactory:
+    """A function making the configured env (validated on the first call)."""
+    e = cfg.env
+
+    def make(render_mode: str | None = None) -> gym.Env:
+        return make_env(
+            e.id,
+            hidden=e.hidden or None,
+            dynamics=e.dynamics,
+            uncertainty=e.uncertainty,
+            task=e.task or None,
+            reset_each_episode=e.reset_each_episode,
+            env_kwargs=e.kwargs,
+            render_mode=render_mode,
+        )
+
+    return make
+
+
+def agent_config(cfg: RunConfig) -> Any:
+    return cfg.sac
+
+
+def validate(cfg: RunConfig) -> None:
+    t = cfg.train
+    for name in ("steps", "checkpoint_every", "log_every", "eval_episodes"):
+        if getattr(t, name) <= 0:
+            raise UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(t, name)}")
+    if t.eval_every < 0 or t.threads < 0:
+        raise UsageError("--eval-every and --threads must not be negative")
+    if t.matmul_precision not in ("highest", "high", "medium"):
+        raise UsageError(f"matmul_precision must be highest|high|medium, got {t.matmul_precision!r}")
+    s = cfg.sac
+    if s.batch_size <= 0 or s.buffer_size <= 0 or s.learning_starts < 0 or s.updates_per_step < 0:
+        raise UsageError("sac: batch_size and buffer_size must be positive, learning_starts >= 0")
+    if not (0 < s.gamma <= 1 and 0 < s.tau <= 1 and s.lr > 0 and s.init_alpha > 0):
+        raise UsageError("sac: need 0 < gamma <= 1, 0 < tau <= 1, lr > 0, init_alpha > 0")
+
+
+def configure_torch(cfg: RunConfig) -> None:
+    threads = cfg.train.threads or min(2, len(os.sched_getaffinity(0)))
+    torch.set_num_threads(threads)
+    torch.set_float32_matmul_precision(cfg.train.matmul_precision)
+    torch.set_flush_denormal(True)  # tiny Adam moments must not fall onto the slow denormal path
+
+
+def holds_run(out: Path) -> bool:
+    return out.is_dir() and any((out / f).exists() for f in RUN_FILES)
+
+
+@dataclass
+class Loop:
+    """Counters the training loop carries (all checkpointed)."""
+
+    step: int = 0
+    episode: int = 0
+    evals: int = 0
+    next_checkpoint: int = 0
+    next_eval: int = 0
+    wall: float = 0.0
+
+
+class Run:
+    """A training run in folder ``out``; :meth:`train` runs it to ``cfg.train.steps``."""
+
+    def __init__(self, cfg: RunConfig, out: Path, make: EnvFactory | None = None) -> None:
+        validate(cfg)
+        self.cfg, self.out = cfg, out
+        self.make = make or env_factory(cfg)
+        self.env = self.make()
+        self.spec = EnvSpec.from_env(self.env)
+        torch.manual_seed(cfg.train.seed)  # network initialisation
+        self.agent: Agent = make_agent(cfg.agent, self.spec, agent_config(cfg), cfg.train.seed)
+        self.eval_env: gym.Env | None = None
+        self.loop = Loop(
+            next_checkpoint=cfg.train.checkpoint_every, next_eval=cfg.train.eval_every or -1
+        )
+
+    # -- the loop ------------------------------------------------------------------------------
+    def train(self, resume_state: dict[str, Any] | None = None) -> Path:
+        cfg, loop = self.cfg, self.loop
+        configure_torch(cfg)
+        ckpt_dir = self.out / "checkpoints"
+        if resume_state is None:
+            obs, info = self.env.reset(seed=cfg.train.seed)
+            metrics = MetricsCSV(self.out / "metrics.csv")
+        else:
+            self._restore(resume_state)
+            obs, info = self.env.reset()
+            metrics = MetricsCSV(self.out / "metrics.csv", keep_rows=resume_state["csv_rows"])
+        tb = TensorBoard(self.out / "tb", purge_step=loop.step if resume_state else None)
+        progress = Progress(cfg.train.steps, loop.step)
+        t_start = time.perf_counter() - loop.wall
+        self.agent.begin_episode(obs, info)
+        ep_return, ep_len = 0.0, 0
+        try:
+            while loop.step < cfg.train.steps:
+                action = self.agent.act()
+                obs, reward, terminated, truncated, info = self.env.step(action)
+                self.agent.observe(action, float(reward), obs, terminated, truncated, info)
+                self.agent.update()
+                loop.step += 1
+                ep_return += float(reward)
+                ep_len += 1
+                if loop.step % cfg.train.log_every == 0:
+                    progress.update(loop.step)
+                    tb.scalars(self.agent.stats(), loop.step)
+                    tb.scalars({"perf/steps_per_s": progress.steps_per_second(loop.step)}, loop.step)
+                if not (terminated or truncated):
+                    continue
+                loop.wall = time.perf_counter() - t_start
+                metrics.write(loop.step, loop.episode, ep_return, ep_len, "train", loop.wall)
+                tb.scalars({"episode/return": ep_return, "episode/length": ep_len}, loop.step)
+                progress.last_return = ep_return
+                loop.episode += 1
+                ep_return, ep_len = 0.0, 0
+                if 0 < loop.next_eval <= loop.step:
+                    self._evaluate_into(metrics, tb, t_start)
+                    loop.next_eval = (loop.step // cfg.train.eval_every + 1) * cfg.train.eval_every
+                if loop.step >= loop.next_checkpoint and loop.step < cfg.train.steps:
+                    loop.next_checkpoint = (
+                        loop.step // cfg.train.checkpoint_every + 1
+                    ) * cfg.train.checkpoint_every
+                    self._checkpoint(ckpt_dir, metrics.rows, finished=False)
+                obs, info = self.env.reset()
+                self.agent.begin_episode(obs, info)
+            loop.wall = time.perf_counter() - t_start
+            self._checkpoint(ckpt_dir, metrics.rows, finished=True)
+        finally:
+            progress.update(loop.step)
+            progress.close()
+            metrics.close()
+            tb.close()
+        return self.out
+
+    def _evaluate_into(self, metrics: MetricsCSV, tb: TensorBoard, t_start: float) -> None:
+        if self.eval_env is None:
+            self.eval_env = self.make()
+            self.eval_env.reset(seed=self.cfg.train.seed + EVAL_SEED_OFFSET)
+        results = evaluate(self.agent, self.eval_env, self.cfg.train.eval_episodes)
+        mean_ret = statistics.fmean(r for r, _ in results)
+        mean_len = statistics.fmean(n for _, n in results)
+        wall = time.perf_counter() - t_start
+        metrics.write(self.loop.step, self.loop.evals, mean_ret, round(mean_len), "eval", wall)
+        tb.scalars({"eval/return": mean_ret, "eval/length": mean_len}, self.loop.step)
+        self.loop.evals += 1
+
+    # -- checkpoints ---------------------------------------------------------------------------
+    def _checkpoint(self, folder: Path, csv_rows: int, finished: bool) -> None:
+        save_checkpoint(
+            folder,
+            self.loop.step,
+            {
+                "loop": vars(self.loop).copy(),
+                "csv_rows": csv_rows,
+                "finished": finished,
+                "agent": self.agent.state_dict(),
+                "env": env_state(self.env),
+                "eval_env": None if self.eval_env is None else env_state(self.eval_env),
+                "torch_rng": torch.get_rng_state(),
+            },
+        )
+
+    def _restore(self, state: dict[str, Any]) -> None:
+        self.loop = Loop(**state["loop"])
+        self.agent.load_state_dict(state["agent"])
+        load_env_state(self.env, state["env"])
+        if state["eval_env"] is not None:
+            self.eval_env = self.make()
+            self.eval_env.reset(seed=0)  # builds it; the saved state replaces its RNGs
+            load_env_state(self.eval_env, state["eval_env"])
+        torch.set_rng_state(state["torch_rng"])
+
+
+def evaluate(agent: Agent, env: gym.Env, episodes: int) -> list[tuple[float, int]]:
+    """Deterministic-policy episodes; returns ``(return, length)`` per episode. Learns nothing."""
+    out = []
+    for _ in range(episodes):
+        obs, info = env.reset()
+        agent.begin_episode(obs, info)
+        ret, n, done = 0.0, 0, False
+        while not done:
+            action = agent.act(explore=False)
+            obs, reward, terminated, truncated, info = env.step(action)
+            agent.observe(action, float(reward), obs, terminated, truncated, info, learn=False)
+            ret += float(reward)
+            n += 1
+            done = terminated or truncated
+        out.append((ret, n))
+    return out
+
+
+# -- entry points used by the CLI and the Python API ----------------------------------------------
+def start(cfg: RunConfig, out: Path, force: bool = False, make: EnvFactory | None = None) -> Path:
+    """Start a new run in ``out``. Validates everything before writing anything."""
+    if holds_run(out) and not force:
+        raise UsageError(f"{out} already holds a run; use --force to overwrite or --resume to go on")
+    run = Run(cfg, out, make)
+    if holds_run(out):
+        for name in (*RUN_FILES, "tb"):
+            p = out / name
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.exists():
+                p.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.toml").write_text(dump_config(cfg))
+    return run.train()
+
+
+def resume(out: Path, make: EnvFactory | None = None) -> Path:
+    """Continue the run in ``out`` from its latest checkpoint (or from scratch if it has none)."""
+    if not out.is_dir():
+        raise UsageError(f"run folder {str(out)!r} not found")
+    if not (out / "config.toml").is_file():
+        raise UsageError(f"{out} holds no run (no config.toml)")
+    cfg = load_config(out / "config.toml")
+    run = Run(cfg, out, make)
+    state = load_latest(out / "checkpoints")
+    if state is not None and state["finished"]:
+        return out  # nothing left to do
+    return run.train(resume_state=state)
+
+
+def load_trained(out: Path, make: EnvFactory | None = None) -> tuple[Run, dict[str, Any]]:
+    """The run in ``out`` with its agent restored from the latest checkpoint."""
+    if not out.is_dir():
+        raise UsageError(f"run folder {str(out)!r} not found")
+    if not (out / "config.toml").is_file():
+        raise UsageError(f"{out} holds no run (no config.toml)")
+    cfg = load_config(out / "config.toml")
+    run = Run(cfg, out, make)
+    state = load_latest(out / "checkpoints")
+    if state is None:
+        raise UsageError(f"{out} has no checkpoint yet")
+    run.agent.load_state_dict(state["agent"])
+    return run, state
+
+
+def eval_run(out: Path, episodes: int, seed: int | None = None) -> dict[str, Any]:
+    """``nsrl eval``: deterministic episodes of the latest checkpoint, as a JSON-able dict."""
+    if episodes <= 0:
+        raise UsageError(f"--episodes must be positive, got {episodes}")
+    run, state = load_trained(out)
+    configure_torch(run.cfg)
+    env = run.make()
+    eval_seed = run.cfg.train.seed + 2 * EVAL_SEED_OFFSET if seed is None else seed
+    env.reset(seed=eval_seed)
+    results = evaluate(run.agent, env, episodes)
+    returns = [r for r, _ in results]
+    return {
+        "run": str(out),
+        "agent": run.cfg.agent,
+        "env": run.cfg.env.id,
+        "checkpoint_step": state["loop"]["step"],
+        "episodes": episodes,
+        "seed": eval_seed,
+        "return_mean": float(np.mean(returns)),
+        "return_std": float(np.std(returns)),
+        "length_mean": float(np.mean([n for _, n in results])),
+        "returns": returns,
+        "lengths": [n for _, n in results],
+    }
