@@ -35,7 +35,7 @@ def check_attributes(env: gym.Env, params: Sequence[HiddenParam]) -> None:
             )
 
 
-class NonStationary(gym.Wrapper):
+class NonStationary(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Applies a :class:`HiddenProcess` to the wrapped env, one value per env step.
 
     Timing: the transition ``s_t -> s_{t+1}`` happens under ``v_t``; after it the process moves
@@ -65,7 +65,11 @@ class NonStationary(gym.Wrapper):
         reset_each_episode: bool = False,
         sigma: Sequence[float] | None = None,
     ) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, params=list(params), change_prob=change_prob, autocorrelation=autocorrelation,
+            setter=setter, task=task, reset_each_episode=reset_each_episode, sigma=sigma,
+        )
+        gym.Wrapper.__init__(self, env)
         self.process = HiddenProcess(params, change_prob, autocorrelation, sigma=sigma)
         self.setter = setter
         self.reset_each_episode = bool(reset_each_episode)

@@ -197,7 +197,7 @@ class Run:
         )
 
     def _restore(self, state: dict[str, Any]) -> None:
-        self.loop = Loop(**state["loop"])
+        vars(self.loop).update(state["loop"])  # in place: train() holds a reference
         self.agent.load_state_dict(state["agent"])
         load_env_state(self.env, state["env"])
         if state["eval_env"] is not None:

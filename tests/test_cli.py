@@ -1,0 +1,118 @@
+"""The command line: train/eval/envs/plot, and every bad input -> one line, exit 2, nothing written."""
+
+import csv
+import json
+
+import pytest
+from conftest import FAST, PENDULUM, nsrl
+
+from nsrl.cli import main
+
+
+def rows(run):
+    with open(run / "metrics.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_train_eval_plot_round_trip(tmp_runs):
+    out = tmp_runs / "run"
+    p = nsrl("train", *PENDULUM, "--agent", "oracle", "--steps", 600, "--seed", 1, "--out", out,
+             "--eval-every", 400, "--eval-episodes", 1, "--checkpoint-every", 300, *FAST)
+    assert "run folder" in p.stdout
+    assert {"config.toml", "metrics.csv", "tb", "checkpoints"} <= {x.name for x in out.iterdir()}
+    r = rows(out)
+    train = [x for x in r if x["phase"] == "train"]
+    assert [int(x["episode"]) for x in train] == [0, 1, 2]  # Pendulum: 200-step episodes
+    assert [x for x in r if x["phase"] == "eval"]
+    assert list(r[0])[:4] == ["step", "episode", "return", "length"]
+    assert any(f.name.startswith("events") for f in (out / "tb").iterdir())
+    cfg = (out / "config.toml").read_text()
+    assert 'agent = "oracle"' in cfg and "hidden_sizes" in cfg  # fully resolved
+    summary = json.loads(nsrl("eval", out, "--episodes", 2).stdout)
+    assert summary["episodes"] == 2 and len(summary["returns"]) == 2
+    assert summary["checkpoint_step"] == 600
+    png = tmp_runs / "curve.png"
+    nsrl("plot", out, "--out", png)
+    assert png.stat().st_size > 1000
+
+
+def test_envs_lists_nav2d_and_presets():
+    out = nsrl("envs").stdout
+    assert "nsrl/Nav2D-v0" in out and "current_x" in out and "--uncertainty presets" in out
+
+
+def test_config_file_and_flags_compose(tmp_runs):
+    cfg = tmp_runs / "c.toml"
+    cfg.write_text('agent = "sac"\n[train]\nsteps = 250\n[sac]\nbatch_size = 16\n')
+    out = tmp_runs / "run"
+    nsrl("train", *PENDULUM, "--config", cfg, "--out", out, "--set", "sac.learning_starts=50",
+         "--threads", 1)
+    text = (out / "config.toml").read_text()
+    assert "steps = 250" in text and "batch_size = 16" in text and "learning_starts = 50" in text
+
+
+BAD = [
+    (["train", "--env", "NoSuchEnv-v0", "--hidden", "x=0:1"], "unknown env"),
+    (["train", "--env", "Pendulum-v1", "--hidden", "m=0.5:2", "--agent", "nope"], "unknown agent"),
+    (["train", *PENDULUM, "--steps", "-5"], "steps must be positive"),
+    (["train", *PENDULUM, "--steps", "ten"], "invalid int value"),
+    (["train", "--env", "Pendulum-v1", "--hidden", "m=2:1"], "empty range"),
+    (["train", "--env", "Pendulum-v1", "--hidden", "nosuch=0:1"], "no attribute"),
+    (["train", "--env", "Pendulum-v1", "--hidden", "m"], "NAME=LOW:HIGH"),
+    (["train", "--env", "Pendulum-v1"], "needs at least one --hidden"),
+    (["train", *PENDULUM, "--dynamics", "often"], "bad dynamics"),
+    (["train", *PENDULUM, "--uncertainty", "2"], "must be in [0, 1]"),
+    (["train", *PENDULUM, "--task", "1,x"], "bad --task"),
+    (["train", *PENDULUM, "--set", "sac.nosuch=1"], "unknown key"),
+    (["train", *PENDULUM, "--set", "sac.batch_size=big"], "must be int"),
+    (["train", "--env", "nsrl/Nav2D-v0", "--hidden", "gravity=0:1"], "unknown hidden parameter"),
+    (["train", "--resume", "/nonexistent/run"], "not found"),
+    (["eval", "/nonexistent/run"], "not found"),
+    (["plot", "/nonexistent/run", "--out", "x.png"], "not found"),
+    (["frobnicate"], "invalid choice"),
+]
+
+
+@pytest.mark.parametrize(("args", "message"), BAD, ids=[m for _, m in BAD])
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_runs, args, message, capsys, monkeypatch):
+    out = tmp_runs / "run"
+    if args[0] == "train" and "--resume" not in args:
+        args = [*args, "--out", str(out)]
+    monkeypatch.chdir(tmp_runs)
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], err
+    assert not out.exists()
+    assert list(tmp_runs.iterdir()) == []
+
+
+def test_malformed_toml_and_unknown_key_in_file(tmp_runs):
+    bad = tmp_runs / "bad.toml"
+    bad.write_text("agent = \n")
+    p = nsrl("train", *PENDULUM, "--config", bad, "--out", tmp_runs / "r", check=False)
+    assert p.returncode == 2 and "malformed TOML" in p.stderr
+    bad.write_text("[train]\nstepz = 3\n")
+    p = nsrl("train", *PENDULUM, "--config", bad, "--out", tmp_runs / "r", check=False)
+    assert p.returncode == 2 and "unknown key [train] 'stepz'" in p.stderr
+    assert not (tmp_runs / "r").exists()
+
+
+def test_existing_run_is_not_overwritten_without_force(tmp_runs):
+    out = tmp_runs / "run"
+    nsrl("train", *PENDULUM, "--steps", 200, "--out", out, *FAST)
+    before = (out / "metrics.csv").read_text()
+    p = nsrl("train", *PENDULUM, "--steps", 400, "--out", out, *FAST, check=False)
+    assert p.returncode == 2 and "already holds a run" in p.stderr
+    assert (out / "metrics.csv").read_text() == before
+    nsrl("train", *PENDULUM, "--steps", 400, "--out", out, "--force", *FAST)
+    assert len(rows(out)) == 2
+
+
+def test_eval_of_folder_without_run_and_bad_episodes(tmp_runs):
+    p = nsrl("eval", tmp_runs, check=False)
+    assert p.returncode == 2 and "holds no run" in p.stderr
+    out = tmp_runs / "run"
+    nsrl("train", *PENDULUM, "--steps", 200, "--out", out, *FAST)
+    p = nsrl("eval", out, "--episodes", 0, check=False)
+    assert p.returncode == 2 and "--episodes must be positive" in p.stderr

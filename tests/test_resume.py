@@ -1,0 +1,45 @@
+"""Determinism and resume-after-SIGKILL: the resumed run's metrics equal an uninterrupted run's."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from conftest import FAST, PENDULUM, nsrl
+
+ARGS = [*PENDULUM, "--agent", "sac", "--steps", 1600, "--seed", 7, "--checkpoint-every", 300,
+        "--dynamics", "high", "--uncertainty", "high", *FAST]
+
+
+def table(run):
+    with open(run / "metrics.csv", newline="") as f:
+        return [(r["step"], r["episode"], r["return"], r["length"]) for r in csv.DictReader(f)]
+
+
+def test_same_seed_same_metrics_and_resume_after_kill(tmp_path):
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    nsrl("train", *ARGS, "--out", a)
+    nsrl("train", *ARGS, "--out", b)
+    assert table(a) == table(b)  # determinism on CPU
+    assert len(table(a)) == 8
+
+    cmd = [sys.executable, "-m", "nsrl.cli", "train", *map(str, ARGS), "--out", str(c)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while not list((c / "checkpoints").glob("step_*.pt")) and time.time() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.5)  # let it run on past the checkpoint, writing rows that must be cut
+        assert proc.poll() is None, "run finished before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    killed_rows = table(c)
+    assert len(killed_rows) < len(table(a))
+    nsrl("train", "--resume", c)
+    assert table(c) == table(a)
+    # resuming a finished run does nothing
+    nsrl("train", "--resume", c)
+    assert table(c) == table(a)
