@@ -1,13 +1,20 @@
-"""Does Nav2D's hidden current matter? A scripted check without RL.
+"""Does Nav2D's hidden current matter? A scripted check, without RL.
 
-Two copies of one hand-written controller drive ``nsrl/Nav2D-v0``: the *privileged* one is told
-the true current (``info["hidden"]``, the value in force for the next step) and crabs so that its
-ground velocity points where it wants to go; the *blind* one assumes still water. Everything else
-(goal attraction, lidar repulsion, obstacle look-ahead, velocity control) is shared. A clear gap
-under a fast-changing, unpredictable current (``dynamics="high", uncertainty="high"``) means an
-agent that can infer the current has something to gain; at a fixed zero current both must tie.
+One hand-written planner drives ``nsrl/Nav2D-v0`` twice. At every step it tries each of 16
+full-thrust directions (and coasting), rolls the agent's dynamics forward ``HORIZON`` steps, and
+picks the action whose predicted ground track comes closest to the goal while keeping ``MARGIN``
+clear of the nearest obstacles (extrapolated at their observed velocities) and of the lidar hits
+(walls included). The *privileged* copy rolls out with the true current (``info["hidden"]``, the
+value in force for the next step); the *blind* copy assumes still water, so it takes its log
+(velocity through the water) for its ground velocity. Nothing else differs.
 
-    .venv/bin/python benchmarks/nav2d_gap.py --episodes 100
+A clear gap under a fast-changing, unpredictable current (``dynamics="high", uncertainty="high"``:
+a fresh independent current every ~10 steps) says an agent that can infer the current has much to
+gain; at a fixed zero current the two copies act identically and must tie.
+
+Run (about 80 s on one core; 300 episodes per arm keep the seed-to-seed spread to a few points):
+
+    .venv/bin/python benchmarks/nav2d_gap.py
 """
 
 from __future__ import annotations
@@ -15,107 +22,107 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from nsrl.envs import make_env
 from nsrl.envs.nav2d import AGENT_RADIUS, Nav2DEnv
 
-SAFE_RANGE = 1.2  # m: lidar hits closer than this push the agent away
-LOOKAHEAD = 3.0  # s: horizon of the closest-approach test against the nearest obstacles
-MARGIN = 0.6  # m: clearance wanted beyond the two radii at closest approach
-VEL_GAIN = 5.0  # 1/s: proportional gain of the through-water velocity loop
+HORIZON = 20  # steps (2 s) of look-ahead
+MARGIN = 0.3  # m of clearance wanted beyond contact along the predicted track
+CLEARANCE_WEIGHT = 20.0  # cost per metre of missing clearance, against metres of goal distance
+TIME_WEIGHT = 0.02  # m per step: prefer reaching the goal sooner among equally close tracks
 
 
-@dataclass
-class Controller:
-    """Goal pursuit with reactive and predictive obstacle avoidance.
+class Planner:
+    """Sampling model-predictive control on the agent's dynamics with a believed current."""
 
-    ``privileged`` decides whether the controller uses the true current or assumes zero; that is
-    the only difference between the two arms of the comparison.
-    """
-
-    env: Nav2DEnv
-    privileged: bool
+    def __init__(self, env: Nav2DEnv, privileged: bool, n_dirs: int = 16) -> None:
+        self.env, self.privileged = env, privileged
+        ang = np.linspace(0.0, 2 * math.pi, n_dirs, endpoint=False)
+        self.actions = np.concatenate([np.stack([np.cos(ang), np.sin(ang)], axis=1), np.zeros((1, 2))])
+        self.rays = np.array(env.rays)
+        self.friction = env.nominal_friction()  # friction is not hidden here: both copies know it
 
     def act(self, obs: np.ndarray, current: np.ndarray) -> np.ndarray:
+        e, r = self.env, self.env.num_rays
+        c = np.asarray(current, dtype=np.float64) if self.privileged else np.zeros(2)
+        goal = obs[r + 1 : r + 3] * obs[r] * e.arena_size * math.sqrt(2)  # relative to the agent
+        track = self._rollout(obs[r + 3 : r + 5] * e.max_speed + c, c)  # (HORIZON, n_actions, 2)
+        reach = np.linalg.norm(track - goal, axis=-1) + TIME_WEIGHT * np.arange(HORIZON)[:, None]
+        clearance = self._clearance(obs, track).min(axis=0)
+        cost = reach.min(axis=0) + CLEARANCE_WEIGHT * np.maximum(MARGIN - clearance, 0.0)
+        return self.actions[int(np.argmin(cost))].astype(np.float32)
+
+    def _rollout(self, v: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Positions relative to now under constant actions, integrated as Box2D does."""
         e = self.env
-        r, k = e.num_rays, e.num_nearest
-        c_hat = np.asarray(current, dtype=np.float64) if self.privileged else np.zeros(2)
-        goal_dir = obs[r + 1 : r + 3].astype(np.float64)
-        v_water = obs[r + 3 : r + 5] * e.max_speed
-        v_ground = v_water + c_hat  # what the controller believes it moves at over ground
-        push = goal_dir.copy()
-        rays = np.array(e._rays) / e.lidar_range
-        dist = obs[:r] * e.lidar_range
-        close = dist < SAFE_RANGE
-        push -= (((SAFE_RANGE - dist[close]) / SAFE_RANGE) ** 2 * 3.0) @ rays[close]
+        acc, v = e.thrust * self.actions, np.broadcast_to(v, self.actions.shape)
+        x, track = np.zeros_like(acc), np.empty((HORIZON, *acc.shape))
+        for t in range(HORIZON):
+            v = v + e.dt * (acc - self.friction * (v - c))
+            x = x + e.dt * v
+            track[t] = x
+        return track
+
+    def _clearance(self, obs: np.ndarray, track: np.ndarray) -> np.ndarray:
+        """Gap to the nearest hazard at each step of each track, shape (HORIZON, n_actions)."""
+        e, r, k = self.env, self.env.num_rays, self.env.num_nearest
         feats = obs[r + 5 : r + 5 + 5 * k].reshape(k, 5)
-        for dx, dy, ux, uy, present in feats:
-            if not present:
-                continue
-            p = np.array([dx, dy]) * e.arena_size
-            w = np.array([ux, uy]) * e.max_speed - v_ground
-            t = float(np.clip(-(p @ w) / max(w @ w, 1e-9), 0.0, LOOKAHEAD))
-            miss = p + w * t
-            safe = e.obstacle_radius + AGENT_RADIUS + MARGIN
-            m = float(np.linalg.norm(miss))
-            if m < safe:
-                away = -miss / max(m, 1e-6)
-                push += away * 2.0 * (safe - m) / safe / (1.0 + t)
-        heading = push / max(float(np.linalg.norm(push)), 1e-9)
-        target = crab(heading, c_hat, e.max_speed)
-        a = (e.friction * target + VEL_GAIN * (target - v_water)) / e.thrust
-        return a.astype(np.float32)
+        feats = feats[feats[:, 4] > 0]
+        times = e.dt * (np.arange(HORIZON) + 1.0)
+        start, vel = feats[:, :2] * e.arena_size, feats[:, 2:4] * e.max_speed
+        moving = start[None] + vel[None] * times[:, None, None]  # (HORIZON, n, 2)
+        gap = np.full(track.shape[:2], np.inf)
+        if len(feats):
+            d = np.linalg.norm(track[:, :, None] - moving[:, None], axis=-1)
+            gap = np.minimum(gap, d.min(axis=-1) - e.obstacle_radius - AGENT_RADIUS)
+        hit = obs[:r] < 1.0
+        if hit.any():  # lidar returns: walls, and obstacles beyond the nearest few
+            points = obs[:r][hit, None] * self.rays[hit]
+            d = np.linalg.norm(track[:, :, None] - points[None, None], axis=-1)
+            gap = np.minimum(gap, d.min(axis=-1) - AGENT_RADIUS)
+        return gap
 
 
-def crab(heading: np.ndarray, current: np.ndarray, vmax: float) -> np.ndarray:
-    """Through-water velocity (|.| <= vmax) whose ground velocity runs along ``heading``, fastest."""
-    c_par = float(current @ heading)
-    c_perp2 = max(float(current @ current) - c_par**2, 0.0)
-    s = c_par + math.sqrt(max(vmax**2 - c_perp2, 0.0))
-    target = max(s, 0.0) * heading - current
-    n = float(np.linalg.norm(target))
-    return target * (vmax / n) if n > vmax else target
-
-
-def evaluate(privileged: bool, episodes: int, seed: int, **kw: object) -> dict[str, float]:
-    env = make_env("nsrl/Nav2D-v0", **kw)  # type: ignore[arg-type]
-    ctrl = Controller(env.unwrapped, privileged)  # type: ignore[arg-type]
-    rets, succ, coll, lens = [], [], [], []
+def evaluate(privileged: bool, episodes: int, seed: int, **make_kw: Any) -> dict[str, float]:
+    """Mean return, success, collision rate and length over ``episodes`` lifelong episodes."""
+    env = make_env("nsrl/Nav2D-v0", **make_kw)
+    planner = Planner(env.unwrapped, privileged)  # type: ignore[arg-type]
+    stats: dict[str, list[float]] = {"return": [], "success": [], "collision": [], "length": []}
     obs, info = env.reset(seed=seed)
     for _ in range(episodes):
         ret, n, done = 0.0, 0, False
         while not done:
-            obs, rew, term, trunc, info = env.step(ctrl.act(obs, info["hidden"]))
-            ret, n, done = ret + rew, n + 1, term or trunc
-        rets.append(ret)
-        succ.append(info["is_success"])
-        coll.append(info["collision"] is not None)
-        lens.append(n)
+            obs, reward, terminated, truncated, info = env.step(planner.act(obs, info["hidden"]))
+            ret, n, done = ret + float(reward), n + 1, terminated or truncated
+        outcome = (ret, info["is_success"], info["collision"] is not None, n)
+        for key, value in zip(stats, outcome, strict=True):
+            stats[key].append(float(value))
         obs, info = env.reset()
-    return {"return": float(np.mean(rets)), "success": float(np.mean(succ)),
-            "collision": float(np.mean(coll)), "length": float(np.mean(lens))}
+    return {key: float(np.mean(values)) for key, values in stats.items()}
+
+
+SETTINGS: dict[str, dict[str, Any]] = {
+    "changing current (dynamics=high, uncertainty=high)": {"dynamics": "high", "uncertainty": "high"},
+    "fixed current 0": {"task": [0.0, 0.0]},
+}
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--episodes", type=int, default=100)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    settings = {
-        "changing current (dynamics=high, uncertainty=high)": {"dynamics": "high", "uncertainty": "high"},
-        "fixed current 0": {"task": [0.0, 0.0]},
-    }
-    print(f"{'setting':<52} {'controller':<11} {'return':>7} {'success':>8} {'collide':>8} {'length':>7}")
-    for name, kw in settings.items():
+    print(f"{'setting':<52} {'planner':<11} {'return':>7} {'success':>8} {'collide':>8} {'length':>7}")
+    for name, kw in SETTINGS.items():
         for privileged in (True, False):
             t0 = time.perf_counter()
             m = evaluate(privileged, args.episodes, args.seed, **kw)
-            label = "privileged" if privileged else "blind"
-            print(f"{name:<52} {label:<11} {m['return']:7.2f} {m['success']:8.0%} "
-                  f"{m['collision']:8.0%} {m['length']:7.1f}  ({time.perf_counter() - t0:.1f}s)")
+            print(f"{name:<52} {'privileged' if privileged else 'blind':<11} {m['return']:7.2f} "
+                  f"{m['success']:8.0%} {m['collision']:8.0%} {m['length']:7.1f}"
+                  f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,21 +1,23 @@
 """2-D navigation among moving obstacles on Box2D, with a hidden water current (paper, Fig. 3-5).
 
-A point agent starts at the centre of a walled square arena and must reach a goal while moving
-circular obstacles cross its way. It senses the world through lidar ray casts, the goal's
-distance and direction, its own speed *through the water* (as a boat's log measures it), the
-positions and velocities of the nearest obstacles, and its remaining energy.
+A point agent starts at the centre of a walled 20 x 20 arena and must reach a goal while circular
+obstacles cross its way. It senses lidar ray casts, the goal's distance and direction, its own
+velocity *through the water* (as a boat's log measures it), the positions and velocities of the
+nearest obstacles, and its remaining energy (time).
 
-Why a current, and why a flow field rather than a force: the hidden parameter must be invisible
-in one observation yet matter for control. The agent is dragged towards the velocity of the water
-it moves through, so the current displaces it over ground while its log still reads only its
-speed relative to the water. A memoryless policy therefore cannot tell where it is really going
-(nor how fast it closes on an obstacle or a wall), while a transition ``(s, a, s')`` reveals the
-current through the change of goal- and obstacle-relative positions -- what the paper's task
-embedding needs. Obstacles are powered on fixed ground tracks and do not drift.
+Why a flow field and not a force: the hidden current must be invisible in one observation yet
+matter. Drag pulls the agent towards the water's velocity (``F = thrust * a - friction * (v -
+current)``), so the current carries it over ground while its log reads only ``v - current``. A
+memoryless policy therefore does not know its ground velocity -- where it will be in a second,
+how fast it closes on an obstacle -- while a transition ``(s, a, s')`` reveals the current through
+the change of the goal- and obstacle-relative positions, which is what the paper's task embedding
+needs. Obstacles run on fixed ground tracks and do not drift. The defaults (current up to 1.5x the
+top speed, a 1.3 s response time, 35 obstacles) are where planning with the true current clearly
+beats planning without it (``benchmarks/nav2d_gap.py``).
 
-Reward is the paper's: the per-step decrease of the goal distance, plus ``goal_bonus`` on
-arrival. It telescopes (a slow success earns what a fast one does), so success, collisions and
-the time limit separate policies. Collision with an obstacle or the wall ends the episode.
+Reward is the paper's: the per-step decrease of the goal distance, plus ``goal_bonus`` on arrival.
+It telescopes (a slow success earns what a fast one does), so success, collisions and the time
+limit separate policies. Touching an obstacle or the wall ends the episode.
 """
 
 from __future__ import annotations
@@ -30,14 +32,10 @@ from Box2D import b2
 
 from nsrl.errors import UsageError
 
-#: Velocities in the observation are divided by the top speed and clipped to +-VEL_CLIP.
-VEL_CLIP = 3.0
-import os
-
-MODEL = os.environ.get("NAV_MODEL", "force")
-AGENT_RADIUS = 0.1  # the "point" agent's sensor circle, so Box2D can report its contacts
+VEL_CLIP = 3.0  # observed velocities are divided by the top speed and clipped to +-VEL_CLIP
+AGENT_RADIUS = 0.1  # the "point" agent's sensor circle, so Box2D can report its contacts (m)
 START_CLEARANCE = 2.0  # no obstacle starts closer than this to the agent (m)
-GOAL_CLEARANCE = 1.0  # ... nor closer than this to the goal
+GOAL_CLEARANCE = 1.0  # the goal keeps this far from the wall; obstacles start this far from it
 
 
 class _ClosestHit(Box2D.b2RayCastCallback):
@@ -45,69 +43,66 @@ class _ClosestHit(Box2D.b2RayCastCallback):
 
     def __init__(self) -> None:
         super().__init__()
-        self.buf = [1.0]  # a list, not an attribute write: SWIG attribute writes are slow
+        self.buf = [1.0]  # written through a list: attribute writes on SWIG objects are slow
 
     def ReportFixture(self, fixture: Any, point: Any, normal: Any, fraction: float) -> float:
         self.buf[0] = fraction
-        return fraction  # clip the ray here, so later reports can only be closer
+        return fraction  # clip the ray here, so any later report is closer
 
 
-def _check_range(name: str, value: tuple[float, float], low: float, high: float) -> tuple[float, float]:
+def _check_number(name: str, value: Any, integer: bool = False, zero_ok: bool = False) -> Any:
+    """A finite number > 0 (>= 0 with ``zero_ok``), else a UsageError that names the keyword."""
+    ok = isinstance(value, int | np.integer) if integer else isinstance(value, int | float | np.number)
+    if isinstance(value, bool) or not ok or not math.isfinite(value) or value < (0 if zero_ok else 1e-12):
+        kind = "an integer" if integer else "a number"
+        raise UsageError(f"{name} must be {kind} {'>=' if zero_ok else '>'} 0, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _check_range(name: str, value: Any, low: float, high: float) -> tuple[float, float]:
+    """A pair ``(lo, hi)`` with ``low <= lo <= hi <= high``."""
     try:
         lo, hi = (float(x) for x in value)
     except (TypeError, ValueError):
         raise UsageError(f"{name} must be a pair (low, high), got {value!r}") from None
-    if not (low <= lo <= hi <= high):
+    if not low <= lo <= hi <= high:
         raise UsageError(f"{name}=({lo:g}, {hi:g}) must satisfy {low:g} <= low <= high <= {high:g}")
     return lo, hi
 
 
-def _check_positive(name: str, value: float, integer: bool = False, zero_ok: bool = False) -> Any:
-    ok = isinstance(value, int | np.integer) if integer else isinstance(value, int | float)
-    if isinstance(value, bool) or not ok or not math.isfinite(value) or value < 0:
-        kind = "an integer" if integer else "a number"
-        raise UsageError(f"{name} must be {kind} >= 0, got {value!r}")
-    if value == 0 and not zero_ok:
-        raise UsageError(f"{name} must be > 0, got {value!r}")
-    return int(value) if integer else float(value)
-
-
-def _fill_circle(img: np.ndarray, cx: float, cy: float, r: float, color: tuple[int, ...]) -> None:
+def _fill_circle(img: np.ndarray, cx: float, cy: float, r: float, color: tuple[int, int, int]) -> None:
     """Paint a filled disc (pixel coordinates, y down) into ``img`` in place."""
     h, w, _ = img.shape
     x0, x1 = max(int(cx - r), 0), min(int(cx + r) + 2, w)
     y0, y1 = max(int(cy - r), 0), min(int(cy + r) + 2, h)
-    if x0 >= x1 or y0 >= y1:
-        return
-    yy, xx = np.ogrid[y0:y1, x0:x1]
-    mask = (xx - cx) ** 2 + (yy - cy) ** 2 <= max(r, 1.0) ** 2
-    img[y0:y1, x0:x1][mask] = color
+    if x0 < x1 and y0 < y1:
+        yy, xx = np.ogrid[y0:y1, x0:x1]
+        img[y0:y1, x0:x1][(xx - cx) ** 2 + (yy - cy) ** 2 <= max(r, 1.0) ** 2] = color
 
 
 class Nav2DEnv(gym.Env):
     """Reach the goal through moving obstacles while an unobserved current carries the agent.
 
-    Observation (float32), in this order: ``num_rays`` lidar distances / ``lidar_range`` in
-    [0, 1] (rays cast in world directions, against obstacles and walls); goal distance / arena
+    Observation (float32), in order: ``num_rays`` lidar distances / ``lidar_range`` (rays in world
+    directions, cast against obstacles and walls; 1 = nothing in range); goal distance / arena
     diagonal, cos and sin of the goal direction; the agent's velocity through the water /
-    ``max_speed``; for each of the ``num_nearest`` nearest obstacles ``(dx, dy) / arena_size``,
-    its ground velocity / ``max_speed`` and a presence flag (absent slots are zeros); remaining
-    energy ``1 - t / max_steps``. Size ``num_rays + 6 + 5 * num_nearest`` (42 by default).
+    ``max_speed``; for each of the ``num_nearest`` nearest obstacles ``(dx, dy) / arena_size``, its
+    ground velocity / ``max_speed`` and a presence flag (absent slots are zeros); remaining energy
+    ``1 - t / max_steps``. Size ``num_rays + 6 + 5 * num_nearest`` (42 by default).
 
-    Action: a thrust command in [-1, 1]^2, clipped to the unit disc so top speed is isotropic.
-    Per unit mass the agent feels ``thrust * a - friction * (v - current)``, so at the default
-    friction its top speed through the water is ``max_speed``.
+    Action: thrust in [-1, 1]^2, clipped to the unit disc so the top speed is the same in every
+    direction; at the default friction that top speed through the water is ``max_speed``.
 
-    Hidden parameters (never observed; set with :meth:`set_hidden`, read at every step):
-    ``current_x``/``current_y`` (m/s, the default set), ``friction`` (1/s, drag towards the
-    water's velocity) and ``goal_drift_x``/``goal_drift_y`` (m/s, the goal's own velocity).
+    Hidden parameters, never observed, set by :meth:`set_hidden` and read at every step:
+    ``current_x``/``current_y`` (m/s; the default set), ``friction`` (1/s, how fast drag pulls the
+    agent to the water's velocity) and ``goal_drift_x``/``goal_drift_y`` (m/s, the goal's motion).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
     HIDDEN_PARAMS: ClassVar[dict[str, tuple[float, float]]] = {
-        "current_x": (-0.8, 0.8),
-        "current_y": (-0.8, 0.8),
-        "friction": (1.0, 3.0),
+        "current_x": (-1.5, 1.5),
+        "current_y": (-1.5, 1.5),
+        "friction": (0.5, 1.0),
         "goal_drift_x": (-0.2, 0.2),
         "goal_drift_y": (-0.2, 0.2),
     }
@@ -117,7 +112,7 @@ class Nav2DEnv(gym.Env):
         self,
         render_mode: str | None = None,
         max_steps: int = 1000,
-        num_obstacles: int = 12,
+        num_obstacles: int = 35,
         obstacle_speed: tuple[float, float] = (0.1, 0.5),
         obstacle_radius: float = 0.3,
         goal_distance: tuple[float, float] = (5.0, 9.0),
@@ -135,128 +130,133 @@ class Nav2DEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise UsageError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
-        self.max_steps = _check_positive("max_steps", max_steps, integer=True)
-        self.num_obstacles = _check_positive("num_obstacles", num_obstacles, True, zero_ok=True)
-        self.num_nearest = _check_positive("num_nearest", num_nearest, True, zero_ok=True)
-        self.num_rays = _check_positive("num_rays", num_rays, integer=True)
-        self.frame_size = _check_positive("frame_size", frame_size, integer=True)
-        self.arena_size = _check_positive("arena_size", arena_size)
-        self.obstacle_radius = _check_positive("obstacle_radius", obstacle_radius)
-        self.goal_radius = _check_positive("goal_radius", goal_radius)
-        self.lidar_range = _check_positive("lidar_range", lidar_range)
-        self.max_speed = _check_positive("max_speed", max_speed)
-        self.dt = _check_positive("dt", dt)
-        self.goal_bonus = _check_positive("goal_bonus", goal_bonus, zero_ok=True)
-        self.collision_penalty = _check_positive("collision_penalty", collision_penalty, zero_ok=True)
+        self.max_steps = _check_number("max_steps", max_steps, integer=True)
+        self.num_obstacles = _check_number("num_obstacles", num_obstacles, integer=True, zero_ok=True)
+        self.num_nearest = _check_number("num_nearest", num_nearest, integer=True, zero_ok=True)
+        self.num_rays = _check_number("num_rays", num_rays, integer=True)
+        self.frame_size = _check_number("frame_size", frame_size, integer=True)
+        self.arena_size = _check_number("arena_size", arena_size)
+        self.obstacle_radius = _check_number("obstacle_radius", obstacle_radius)
+        self.goal_radius = _check_number("goal_radius", goal_radius)
+        self.lidar_range = _check_number("lidar_range", lidar_range)
+        self.max_speed = _check_number("max_speed", max_speed)
+        self.dt = _check_number("dt", dt)
+        self.goal_bonus = _check_number("goal_bonus", goal_bonus, zero_ok=True)
+        self.collision_penalty = _check_number("collision_penalty", collision_penalty, zero_ok=True)
         self.obstacle_speed = _check_range("obstacle_speed", obstacle_speed, 0.0, math.inf)
-        reach = self.arena_size / 2 - GOAL_CLEARANCE  # the goal must lie inside the arena
+        reach = self.arena_size / 2 - GOAL_CLEARANCE  # a goal in any direction stays in the arena
         self.goal_distance = _check_range("goal_distance", goal_distance, 0.0, reach)
-        if 2 * self.obstacle_radius >= self.arena_size - 2:
+        if self.obstacle_radius + 0.5 >= self.arena_size / 2:
             raise UsageError(f"obstacle_radius={obstacle_radius} does not fit the arena")
         for name, (low, high) in self.HIDDEN_PARAMS.items():
             setattr(self, name, (low + high) / 2)  # the bare env runs at the middle of each range
-        self.thrust = self.max_speed * sum(self.HIDDEN_PARAMS["friction"]) / 2
+        self.thrust = self.max_speed * self.nominal_friction()  # m/s^2 at |action| = 1
 
-        n_obs = self.num_rays + 6 + 5 * self.num_nearest
         self._low, self._high = self._obs_bounds()
-        self.observation_space = gym.spaces.Box(
-            self._low.astype(np.float32), self._high.astype(np.float32), dtype=np.float32
-        )
+        self.observation_space = gym.spaces.Box(self._low.astype(np.float32), self._high.astype(np.float32))
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         angles = np.linspace(0.0, 2 * math.pi, self.num_rays, endpoint=False)
-        self._rays = [(self.lidar_range * math.cos(a), self.lidar_range * math.sin(a)) for a in angles]
+        self.rays = [(self.lidar_range * math.cos(a), self.lidar_range * math.sin(a)) for a in angles]
         self._hit = _ClosestHit()
-        self._world: Any = None
+
+    @classmethod
+    def nominal_friction(cls) -> float:
+        """The friction the thrust is sized for (the middle of its range): top speed = max_speed."""
+        return sum(cls.HIDDEN_PARAMS["friction"]) / 2
 
     def _obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        k = self.num_nearest
-        low = np.concatenate([np.zeros(self.num_rays), [0, -1, -1], [-VEL_CLIP] * 2,
-                              np.tile([-1, -1, -VEL_CLIP, -VEL_CLIP, 0], k), [0]])
-        high = np.concatenate([np.ones(self.num_rays), [1, 1, 1], [VEL_CLIP] * 2,
-                               np.tile([1, 1, VEL_CLIP, VEL_CLIP, 1], k), [1]])
+        v, k, r = VEL_CLIP, self.num_nearest, self.num_rays
+        low = np.concatenate([np.zeros(r), [0, -1, -1, -v, -v], np.tile([-1, -1, -v, -v, 0], k), [0]])
+        high = np.concatenate([np.ones(r), [1, 1, 1, v, v], np.tile([1, 1, v, v, 1], k), [1]])
         return low, high
 
     def set_hidden(self, name: str, value: float) -> None:
-        """Set one hidden parameter; it takes effect at the next step."""
+        """Set one hidden parameter; the next step uses it (nothing is cached at reset)."""
         if name not in self.HIDDEN_PARAMS:
-            raise UsageError(f"unknown hidden parameter {name!r}; choose from {', '.join(self.HIDDEN_PARAMS)}")
-        value = float(value)
+            names = ", ".join(self.HIDDEN_PARAMS)
+            raise UsageError(f"unknown hidden parameter {name!r}; choose from {names}")
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise UsageError(f"hidden parameter {name} must be a number, got {value!r}") from None
         if not math.isfinite(value) or (name == "friction" and value < 0):
             raise UsageError(f"hidden parameter {name} must be a finite number (friction >= 0), got {value}")
         setattr(self, name, value)
 
-    # -- episode set-up -----------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    # -- episode set-up -------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        rng, size, centre = self.np_random, self.arena_size, self.arena_size / 2
+        rng, centre = self.np_random, self.arena_size / 2
         self.t = 0
+        # Released at rest in the water: starting at rest over ground would make the first log
+        # reading -current, giving the hidden value away.
+        self.pos, self.vel = np.array([centre, centre]), np.array([self.current_x, self.current_y])
         angle = rng.uniform(0, 2 * math.pi)
-        self.goal = centre + rng.uniform(*self.goal_distance) * np.array([math.cos(angle), math.sin(angle)])
-        self.obs_pos = self._place_obstacles(rng, np.array([centre, centre]))
+        direction = np.array([math.cos(angle), math.sin(angle)])
+        self.goal = self.pos + rng.uniform(*self.goal_distance) * direction
+        self.obs_pos = self._place_obstacles(rng)
         speed = rng.uniform(*self.obstacle_speed, size=self.num_obstacles)
         heading = rng.uniform(0, 2 * math.pi, size=self.num_obstacles)
         self.obs_vel = speed[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=1)
-        self._build_world(centre)
-        self.pos, self.vel = np.array([centre, centre]), np.zeros(2)
-        self.vw = (0.0, 0.0)
+        self._build_world()
         self.dist = float(np.linalg.norm(self.goal - self.pos))
         return self._observe(), {"distance": self.dist}
 
-    def _place_obstacles(self, rng: np.random.Generator, start: np.ndarray) -> np.ndarray:
+    def _place_obstacles(self, rng: np.random.Generator) -> np.ndarray:
         """Uniform positions away from the start and the goal (rejection sampling)."""
         lo, hi = self.obstacle_radius + 0.5, self.arena_size - self.obstacle_radius - 0.5
         chosen = np.zeros((0, 2))
         for _ in range(100):
             if len(chosen) >= self.num_obstacles:
-                break
-            cand = rng.uniform(lo, hi, size=(4 * self.num_obstacles + 4, 2))
-            ok = (np.linalg.norm(cand - start, axis=1) > START_CLEARANCE) & (
-                np.linalg.norm(cand - self.goal, axis=1) > GOAL_CLEARANCE + self.obstacle_radius
-            )
-            chosen = np.concatenate([chosen, cand[ok]])
-        if len(chosen) < self.num_obstacles:
-            raise UsageError(f"cannot place {self.num_obstacles} obstacles in the arena")
-        return chosen[: self.num_obstacles]
+                return chosen[: self.num_obstacles]
+            cand = rng.uniform(lo, hi, size=(2 * self.num_obstacles + 8, 2))
+            far = np.linalg.norm(cand - self.pos, axis=1) > START_CLEARANCE + self.obstacle_radius
+            far &= np.linalg.norm(cand - self.goal, axis=1) > GOAL_CLEARANCE + self.obstacle_radius
+            chosen = np.concatenate([chosen, cand[far]])
+        raise UsageError(f"cannot place {self.num_obstacles} obstacles in the arena")
 
-    def _build_world(self, centre: float) -> None:
-        """A fresh Box2D world: wall loop, kinematic obstacles and the agent's sensor circle."""
+    def _build_world(self) -> None:
+        """A fresh Box2D world (so resets are deterministic): walls, obstacles, the agent."""
         s = self.arena_size
         self._world = world = b2.world(gravity=(0, 0), doSleep=False)
-        self._walls = world.CreateStaticBody(shapes=b2.chainShape(vertices_loop=[(0, 0), (s, 0), (s, s), (0, s)]))
+        loop = b2.chainShape(vertices_loop=[(0, 0), (s, 0), (s, s), (0, s)])
+        self._walls = world.CreateStaticBody(shapes=loop)
         self._obstacles = []
         for p, v in zip(self.obs_pos, self.obs_vel, strict=True):
             body = world.CreateKinematicBody(position=tuple(p), linearVelocity=tuple(v))
             body.CreateCircleFixture(radius=self.obstacle_radius)
             self._obstacles.append(body)
-        self._agent = world.CreateDynamicBody(position=(centre, centre), fixedRotation=True)
+        self._agent = world.CreateDynamicBody(
+            position=tuple(self.pos), linearVelocity=tuple(self.vel), fixedRotation=True
+        )
+        # A sensor: Box2D reports the touch but does not push back, so the step stays physical.
         self._agent.CreateCircleFixture(radius=AGENT_RADIUS, isSensor=True, density=1.0)
         self._mass = float(self._agent.mass)
 
     # -- dynamics -------------------------------------------------------------------------------
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        ax, ay = (min(max(float(x), -1.0), 1.0) for x in np.asarray(action).reshape(2))
+        ax, ay = (float(x) for x in np.asarray(action).reshape(2))
+        if not (math.isfinite(ax) and math.isfinite(ay)):
+            raise UsageError(f"action must be finite, got {action!r}")
+        ax, ay = min(max(ax, -1.0), 1.0), min(max(ay, -1.0), 1.0)
         norm = math.hypot(ax, ay)
         if norm > 1.0:
             ax, ay = ax / norm, ay / norm
-        # Drag pulls the agent towards the water's velocity: this is how the current acts.
+        # Drag acts on the velocity relative to the water: this is how the current moves the agent.
         m, k, (vx, vy) = self._mass, self.friction, self.vel
-        if MODEL == "force":
-            fx = m * (self.thrust * ax - k * (vx - self.current_x))
-            fy = m * (self.thrust * ay - k * (vy - self.current_y))
-            self._agent.ApplyForceToCenter((fx, fy), True)
-        else:
-            decay = math.exp(-k * self.dt)
-            gain = (1 - decay) * self.thrust / k
-            wx, wy = self.vw
-            self.vw = (wx * decay + gain * ax, wy * decay + gain * ay)
-            self._agent.linearVelocity = (self.vw[0] + self.current_x, self.vw[1] + self.current_y)
+        fx = m * (self.thrust * ax - k * (vx - self.current_x))
+        fy = m * (self.thrust * ay - k * (vy - self.current_y))
+        self._agent.ApplyForceToCenter((fx, fy), True)
         self._world.Step(self.dt, 6, 2)
-        self._world.contactManager.Collide()  # refresh "touching" for the post-step positions
+        self._world.contactManager.Collide()  # "touching" for the post-step positions, not the old
         self._move_obstacles()
         p, v = self._agent.position, self._agent.linearVelocity
         self.pos, self.vel = np.array([p.x, p.y]), np.array([v.x, v.y])
-        gx = min(max(self.goal[0] + self.goal_drift_x * self.dt, GOAL_CLEARANCE), self.arena_size - GOAL_CLEARANCE)
-        gy = min(max(self.goal[1] + self.goal_drift_y * self.dt, GOAL_CLEARANCE), self.arena_size - GOAL_CLEARANCE)
+        lo, hi = GOAL_CLEARANCE, self.arena_size - GOAL_CLEARANCE  # the goal drifts, in bounds
+        gx = min(max(self.goal[0] + self.goal_drift_x * self.dt, lo), hi)
+        gy = min(max(self.goal[1] + self.goal_drift_y * self.dt, lo), hi)
         self.goal = np.array([gx, gy])
         self.t += 1
 
@@ -273,12 +273,15 @@ class Nav2DEnv(gym.Env):
     def _move_obstacles(self) -> None:
         """Mirror Box2D's constant-velocity motion in numpy and bounce obstacles off the walls.
 
-        Reading body positions back through SWIG costs about 1 us each, so the float64 mirror
-        feeds the observation; a bounce writes position and velocity back, re-syncing Box2D.
+        Reading a body's position back through SWIG costs about 1 us, so a float64 mirror of the
+        same motion feeds the observation (the two agree to float32 rounding); each bounce writes
+        position and velocity back to Box2D, which re-syncs them.
         """
         self.obs_pos = self.obs_pos + self.obs_vel * self.dt
         lo, hi = self.obstacle_radius, self.arena_size - self.obstacle_radius
         out = ((self.obs_pos < lo) & (self.obs_vel < 0)) | ((self.obs_pos > hi) & (self.obs_vel > 0))
+        if not out.any():
+            return
         for i in np.flatnonzero(out.any(axis=1)):
             self.obs_vel[i][out[i]] *= -1.0
             body = self._obstacles[i]
@@ -290,16 +293,18 @@ class Nav2DEnv(gym.Env):
         for edge in self._agent.contacts:
             if edge.contact.touching:
                 return "wall" if edge.other == self._walls else "obstacle"
-        x, y = self.pos  # guard against a step that jumps clean over the wall edge
-        inside = AGENT_RADIUS < x < self.arena_size - AGENT_RADIUS
-        return None if inside and AGENT_RADIUS < y < self.arena_size - AGENT_RADIUS else "wall"
+        lo, hi = AGENT_RADIUS, self.arena_size - AGENT_RADIUS  # a step clean over the wall edge
+        return None if lo < self.pos[0] < hi and lo < self.pos[1] < hi else "wall"
 
     # -- sensing --------------------------------------------------------------------------------
     def lidar(self) -> list[float]:
-        """Ray-cast distances / ``lidar_range`` in [0, 1] (1 = nothing within range)."""
+        """Ray-cast distances / ``lidar_range`` in [0, 1], one per world direction in ``rays``.
+
+        Rays start inside the agent's own circle, which Box2D's circle ray cast does not report.
+        """
         px, py = float(self.pos[0]), float(self.pos[1])
         buf, cast, hit, out = self._hit.buf, self._world.RayCast, self._hit, []
-        for dx, dy in self._rays:
+        for dx, dy in self.rays:
             buf[0] = 1.0
             cast(hit, (px, py), (px + dx, py + dy))
             out.append(buf[0])
@@ -307,19 +312,15 @@ class Nav2DEnv(gym.Env):
 
     def _observe(self) -> np.ndarray:
         r, k = self.num_rays, self.num_nearest
-        obs = np.zeros(self.observation_space.shape, dtype=np.float64)
+        obs = np.zeros(len(self._low))
         obs[:r] = self.lidar()
         gx, gy = self.goal[0] - self.pos[0], self.goal[1] - self.pos[1]
         d = math.hypot(gx, gy)
         obs[r] = d / (self.arena_size * math.sqrt(2))
         if d > 1e-9:
             obs[r + 1], obs[r + 2] = gx / d, gy / d
-        if MODEL == "force":
-            obs[r + 3] = (self.vel[0] - self.current_x) / self.max_speed  # speed through the water
-            obs[r + 4] = (self.vel[1] - self.current_y) / self.max_speed
-        else:
-            obs[r + 3] = self.vw[0] / self.max_speed
-            obs[r + 4] = self.vw[1] / self.max_speed
+        obs[r + 3] = (self.vel[0] - self.current_x) / self.max_speed  # the log: speed through water
+        obs[r + 4] = (self.vel[1] - self.current_y) / self.max_speed
         if k and self.num_obstacles:
             rel = self.obs_pos - self.pos
             near = np.argsort(np.einsum("ij,ij->i", rel, rel))[:k]
@@ -331,23 +332,25 @@ class Nav2DEnv(gym.Env):
         np.maximum(obs, self._low, out=obs)
         return np.minimum(obs, self._high, out=obs).astype(np.float32)
 
-    # -- rendering -------------------------------------------------------------------------------
+    # -- rendering ------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
         """An (H, W, 3) uint8 top view: obstacles red, goal green, agent blue, lidar hits grey."""
         if self.render_mode != "rgb_array":
             return None
-        n = self.frame_size
+        n, s = self.frame_size, self.arena_size
         img = np.full((n, n, 3), 245, dtype=np.uint8)
-        img[[0, -1], :] = img[:, [0, -1]] = 40  # the wall
-        scale = n / self.arena_size
+        img[[0, -1], :] = 40  # the walls
+        img[:, [0, -1]] = 40
+        scale = n / s
 
         def px(p: np.ndarray) -> tuple[float, float]:
-            return p[0] * scale, (self.arena_size - p[1]) * scale
+            return p[0] * scale, (s - p[1]) * scale
 
         _fill_circle(img, *px(self.goal), self.goal_radius * scale, (60, 170, 60))
         for p in self.obs_pos:
             _fill_circle(img, *px(p), self.obstacle_radius * scale, (200, 60, 50))
-        for frac, (dx, dy) in zip(self.lidar(), self._rays, strict=True):
-            _fill_circle(img, *px(self.pos + frac * np.array([dx, dy])), 1.5, (120, 120, 120))
+        for frac, ray in zip(self.lidar(), self.rays, strict=True):
+            if frac < 1.0:
+                _fill_circle(img, *px(self.pos + frac * np.array(ray)), 1.5, (110, 110, 110))
         _fill_circle(img, *px(self.pos), max(AGENT_RADIUS * scale, 3.0), (40, 80, 200))
         return img

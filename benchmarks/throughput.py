@@ -1,0 +1,132 @@
+"""Env steps/s of SAC training: nsrl vs Stable-Baselines3, same settings, same machine, same run.
+
+Both run SAC at the defaults (2x256 MLPs, batch 256, lr 3e-4, gamma 0.99, tau 0.005, buffer 1e6,
+learning starts 1000, one gradient step per env step, automatic entropy). Steps/s is measured
+over the learning phase only (after ``learning_starts``). The two are interleaved, repeat by
+repeat, so a noisy neighbour on the machine slows both alike; the median is reported.
+
+    python benchmarks/throughput.py                      # Pendulum-v1 and nsrl/Nav2D-v0, 1 and 2 threads
+    python benchmarks/throughput.py --envs Pendulum-v1 --threads 2 --steps 2000
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import torch
+
+import nsrl
+from nsrl.agents import EnvSpec, SACConfig, make_agent
+from nsrl.envs import make_env
+
+LEARNING_STARTS = 1000
+
+
+def make(env_id: str):
+    """The env both libraries train on (a gymnasium id gets a fixed, inert hidden parameter)."""
+    if env_id.startswith("nsrl/"):
+        return make_env(env_id)
+    return make_env(env_id, hidden=["g=9.8:9.81"], dynamics=0.0)
+
+
+def nsrl_sps(env_id: str, steps: int, threads: int, precision: str) -> float:
+    torch.set_num_threads(threads)
+    torch.set_float32_matmul_precision(precision)
+    torch.set_flush_denormal(True)
+    torch.manual_seed(0)
+    env = make(env_id)
+    agent = make_agent("sac", EnvSpec.from_env(env), SACConfig(learning_starts=LEARNING_STARTS), 0)
+    obs, info = env.reset(seed=0)
+    agent.begin_episode(obs, info)
+    t0 = 0.0
+    for t in range(LEARNING_STARTS + steps):
+        if t == LEARNING_STARTS:
+            t0 = time.perf_counter()
+        action = agent.act()
+        obs, reward, terminated, truncated, info = env.step(action)
+        agent.observe(action, float(reward), obs, terminated, truncated, info)
+        agent.update()
+        if terminated or truncated:
+            obs, info = env.reset()
+            agent.begin_episode(obs, info)
+    return steps / (time.perf_counter() - t0)
+
+
+def sb3_sps(env_id: str, steps: int, threads: int) -> float:
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Clock(BaseCallback):
+        t0 = 0.0
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps == LEARNING_STARTS:
+                Clock.t0 = time.perf_counter()
+            return True
+
+    torch.set_num_threads(threads)
+    torch.set_float32_matmul_precision("highest")
+    model = SAC("MlpPolicy", make(env_id), learning_starts=LEARNING_STARTS, batch_size=256,
+                buffer_size=1_000_000, learning_rate=3e-4, gamma=0.99, tau=0.005, train_freq=1,
+                gradient_steps=1, seed=0, device="cpu", verbose=0)
+    model.learn(LEARNING_STARTS + steps, callback=Clock())
+    return steps / (time.perf_counter() - Clock.t0)
+
+
+def git_sha() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--envs", nargs="+", default=["Pendulum-v1", "nsrl/Nav2D-v0"])
+    ap.add_argument("--threads", nargs="+", type=int, default=[1, 2])
+    ap.add_argument("--steps", type=int, default=2000, help="measured steps after learning starts")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--precision", default="highest", help="nsrl's fp32 matmul precision")
+    ap.add_argument("--csv", type=Path, default=Path("results/throughput.csv"))
+    args = ap.parse_args()
+
+    rows = []
+    print(f"nsrl {nsrl.__version__} @ {git_sha()} | torch {torch.__version__} | "
+          f"{platform.processor() or platform.machine()} | {len(os.sched_getaffinity(0))} cores")
+    print(f"{'env':16} {'threads':>7} {'nsrl steps/s':>13} {'sb3 steps/s':>12} {'ratio':>6}")
+    for env_id in args.envs:
+        for threads in args.threads:
+            ours, theirs = [], []
+            for _ in range(args.repeats):
+                ours.append(nsrl_sps(env_id, args.steps, threads, args.precision))
+                theirs.append(sb3_sps(env_id, args.steps, threads))
+            o, s = statistics.median(ours), statistics.median(theirs)
+            print(f"{env_id:16} {threads:>7} {o:>13.1f} {s:>12.1f} {o / s:>6.2f}", flush=True)
+            rows.append({"env": env_id, "threads": threads, "nsrl_sps": round(o, 1),
+                         "sb3_sps": round(s, 1), "ratio": round(o / s, 2),
+                         "nsrl_runs": " ".join(f"{x:.1f}" for x in ours),
+                         "sb3_runs": " ".join(f"{x:.1f}" for x in theirs)})
+    args.csv.parent.mkdir(parents=True, exist_ok=True)
+    with open(args.csv, "w", newline="") as f:
+        meta = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "git": git_sha(),
+                "torch": torch.__version__, "precision": args.precision, "steps": args.steps,
+                "command": " ".join(["python", *sys.argv])}
+        f.write("# " + " ".join(f"{k}={v}" for k, v in meta.items()) + "\n")
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(f"wrote {args.csv}")
+
+
+if __name__ == "__main__":
+    main()
