@@ -40,15 +40,20 @@ class EnvSpec:
             raise UsageError(f"nsrl agents need a flat Box (continuous) action space, got {act_space}")
         if not (np.all(np.isfinite(act_space.low)) and np.all(np.isfinite(act_space.high))):
             raise UsageError("nsrl agents need a bounded action space")
-        names = tuple(env.get_wrapper_attr("hidden_names"))
+        try:  # an env from elsewhere may have no (declared) hidden parameter
+            names = tuple(env.get_wrapper_attr("hidden_names"))
+            low = np.asarray(env.get_wrapper_attr("hidden_low"), dtype=np.float32)
+            high = np.asarray(env.get_wrapper_attr("hidden_high"), dtype=np.float32)
+        except AttributeError:
+            names, low, high = (), np.zeros(0, np.float32), np.zeros(0, np.float32)
         return cls(
             obs_dim=int(obs_space.shape[0]),
             act_dim=int(act_space.shape[0]),
             act_low=act_space.low.astype(np.float32),
             act_high=act_space.high.astype(np.float32),
             hidden_names=names,
-            hidden_low=np.asarray(env.get_wrapper_attr("hidden_low"), dtype=np.float32),
-            hidden_high=np.asarray(env.get_wrapper_attr("hidden_high"), dtype=np.float32),
+            hidden_low=low,
+            hidden_high=high,
         )
 
     def to_env_action(self, act_A: np.ndarray) -> np.ndarray:
@@ -95,6 +100,8 @@ class OracleContext(Context):
     """The true hidden parameter ``info["hidden"]`` scaled to [-1, 1] (an upper bound)."""
 
     def __init__(self, spec: EnvSpec) -> None:
+        if not spec.hidden_names:
+            raise UsageError("the oracle needs an env with declared hidden parameters (nsrl.NonStationary)")
         self.dim = len(spec.hidden_names)
         self._mid = (spec.hidden_high + spec.hidden_low) / 2
         self._half = (spec.hidden_high - spec.hidden_low) / 2

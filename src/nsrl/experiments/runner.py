@@ -272,11 +272,13 @@ def load_trained(out: Path, make: EnvFactory | None = None) -> tuple[Run, dict[s
     return run, state
 
 
-def eval_run(out: Path, episodes: int, seed: int | None = None) -> dict[str, Any]:
+def eval_run(
+    out: Path, episodes: int, seed: int | None = None, make: EnvFactory | None = None
+) -> dict[str, Any]:
     """``nsrl eval``: deterministic episodes of the latest checkpoint, as a JSON-able dict."""
     if episodes <= 0:
         raise UsageError(f"--episodes must be positive, got {episodes}")
-    run, state = load_trained(out)
+    run, state = load_trained(out, make)
     configure_torch(run.cfg)
     env = run.make()
     eval_seed = run.cfg.train.seed + 2 * EVAL_SEED_OFFSET if seed is None else seed
