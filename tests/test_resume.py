@@ -43,3 +43,14 @@ def test_same_seed_same_metrics_and_resume_after_kill(tmp_path):
     # resuming a finished run does nothing
     nsrl("train", "--resume", c)
     assert table(c) == table(a)
+
+
+def test_resume_with_more_steps_extends_a_finished_run(tmp_path):
+    run = tmp_path / "r"
+    nsrl("train", *PENDULUM, "--steps", 400, "--out", run, *FAST)
+    assert [r[0] for r in table(run)] == ["200", "400"]
+    p = nsrl("train", "--resume", run, "--steps", 300, check=False)
+    assert p.returncode == 2 and "can only grow" in p.stderr
+    nsrl("train", "--resume", run, "--steps", 800)
+    assert [r[1] for r in table(run)] == ["0", "1", "2", "3"]
+    assert "steps = 800" in (run / "config.toml").read_text()

@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train one run (or --resume one)")
     t.add_argument("--env", help="nsrl env id (see `nsrl envs`) or any gymnasium id")
     t.add_argument("--agent", help="sac | oracle")
-    t.add_argument("--steps", type=int, help="env steps of training")
+    t.add_argument("--steps", type=int, help="env steps of training (with --resume: a new, higher target)")
     t.add_argument("--seed", type=int)
     t.add_argument("--out", type=Path, help="run folder to create")
     t.add_argument("--dynamics", help="task dynamics: low|high or a change probability")
@@ -128,10 +128,10 @@ def cmd_train(a: argparse.Namespace) -> int:
     from nsrl.experiments import runner
 
     if a.resume is not None:
-        given = [f for f in ("env", "agent", "steps", "seed", "out", "config") if getattr(a, f)]
+        given = [f for f in ("env", "agent", "seed", "out", "config") if getattr(a, f)]
         if given:
             raise UsageError(f"--resume takes the run's own config; drop --{given[0]}")
-        out = runner.resume(a.resume)
+        out = runner.resume(a.resume, steps=a.steps)
     else:
         if a.out is None:
             raise UsageError("train needs --out DIR (or --resume DIR)")

@@ -243,17 +243,27 @@ def start(cfg: RunConfig, out: Path, force: bool = False, make: EnvFactory | Non
     return run.train()
 
 
-def resume(out: Path, make: EnvFactory | None = None) -> Path:
-    """Continue the run in ``out`` from its latest checkpoint (or from scratch if it has none)."""
+def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) -> Path:
+    """Continue the run in ``out`` from its latest checkpoint (or from scratch if it has none).
+
+    ``steps`` raises the run's step target, so a finished run can be extended; the extension
+    starts with a fresh episode (the final checkpoint may fall mid-episode).
+    """
     if not out.is_dir():
         raise UsageError(f"run folder {str(out)!r} not found")
     if not (out / "config.toml").is_file():
         raise UsageError(f"{out} holds no run (no config.toml)")
     cfg = load_config(out / "config.toml")
+    if steps is not None:
+        if steps < cfg.train.steps:
+            raise UsageError(f"--steps {steps} is below the run's {cfg.train.steps}; it can only grow")
+        cfg.train.steps = steps
     run = Run(cfg, out, make)
     state = load_latest(out / "checkpoints")
-    if state is not None and state["finished"]:
+    if state is not None and state["loop"]["step"] >= cfg.train.steps:
         return out  # nothing left to do
+    if steps is not None:
+        (out / "config.toml").write_text(dump_config(cfg))
     return run.train(resume_state=state)
 
 

@@ -1,0 +1,281 @@
+"""Sliding-window orthogonal gradient descent (the paper's Algorithm 2, eq. 12-14).
+
+Each step projects the current flat gradient ``g`` off the last ``N`` applied directions
+(eq. 13, Gram-Schmidt against the FIFO ``Lambda``),
+
+    lambda = g - sum_{l in Lambda} (g.l / l.l) l,
+
+applies ``theta <- theta - alpha * lambda`` (eq. 14) and enqueues ``lambda`` (a FIFO of length ``N``).
+
+Why the window stays orthogonal. Write ``W_t`` for the window before step ``t``. If ``W_t`` is
+mutually orthogonal, eq. 13 (projections of ``g`` onto each member, all computed from the same ``g``)
+gives a ``lambda_t`` orthogonal to every member of ``W_t``. ``W_{t+1}`` is ``W_t`` minus possibly its
+oldest member plus ``lambda_t``: pairs inside ``W_t`` stay orthogonal (dropping a vector does not
+change the others), and ``lambda_t`` is orthogonal to all the survivors by construction. By
+induction every window is mutually orthogonal, so the one-pass (classical) Gram-Schmidt of eq. 13
+is exact in exact arithmetic, and each applied direction is orthogonal to the whole window it saw.
+
+Numerics. In floating point the one pass of eq. 13 (classical Gram-Schmidt) leaves ``lambda`` with
+a component along each window member of relative size about ``u * ||g|| / ||lambda||`` (``u`` the
+unit round-off), and, worse, it inherits the window's own loss of orthogonality amplified by
+``||Sigma|| / ||lambda||`` (removed over kept norm, eq. 18 notation). That factor exceeds 1 whenever
+the projection removes more than half of the gradient's energy, and since each new ``lambda``
+joins the window the error compounds geometrically: on a stream of gradients that mostly lie in a
+slowly changing low-dimensional subspace (what consecutive RL minibatches look like) one pass reaches
+cosines of ~1 within a couple of hundred steps in float32 *and* in float64 (float64 only delays it).
+Two measures, both leaving exact-arithmetic eq. 13 unchanged:
+
+* the window and the projection are float64 (``u ~ 1e-16`` instead of ``6e-8``);
+* "twice is enough" (Giraud et al. 2005): a second Gram-Schmidt pass of ``lambda`` against the
+  window, by default only when it is needed, i.e. when the first pass removed more than half of the
+  energy, ``||lambda||^2 < ||g||^2 / 2`` (the Daniel-Gragg-Kaufman-Stewart criterion; below that
+  the amplification factor is <= 1 and nothing compounds). ``reorth="always"`` makes it
+  unconditional (branch-free, two more matrix-vector products), ``"never"`` gives the literal
+  one-pass formula.
+
+The float64 ``lambda`` is what is enqueued; its float32 rounding is what lands in the parameters (a
+relative perturbation of ~6e-8 per step that does not accumulate, because the window keeps the
+float64 copy). Directions with ``||lambda|| <= eps * ||g||`` are round-off (``g`` already in the
+window span, e.g. the same gradient twice) or come from a zero/non-finite gradient: they are
+zeroed and not enqueued, so no projection ever divides by ~0 and the window never holds noise.
+
+Cost. The window is a preallocated ``(N + 1, P)`` float64 ring buffer (the extra row is a scratch
+slot that skipped directions are written to, so a step has no data-dependent Python branch and
+no data-dependent Python branch other than the "auto" re-orthogonalisation test, one read of a CPU
+scalar); a pass is two matrix-vector products (``G @ g`` and ``G.T @ c``), O(N * P).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable, Iterable
+from typing import Any, Literal
+
+import torch
+from torch import nn
+
+from nsrl.optim.flat import FlatParams
+
+
+class SlidingWindowOGD(torch.optim.Optimizer):
+    """Sliding-window OGD over the flat gradient of all parameters (eq. 13-14, Algorithm 2).
+
+    Two modes:
+
+    * ``base=None`` (plain, the paper's update): ``lambda`` from eq. 13, then
+      ``theta <- theta - lr * lambda`` (eq. 14), then ``lambda`` is enqueued. ``window=0`` is SGD
+      exactly. The paper's analysis (eq. 15-19) assumes the plain update.
+    * ``base=<optimizer class>``: ``lambda`` is written into the flat gradient and the wrapped
+      optimizer, built as ``base(params, lr=lr, **base_kwargs)``, takes the step (e.g.
+      ``torch.optim.Adam`` or :class:`nsrl.optim.FlatAdam`). The enqueued direction is ``lambda``,
+      the direction fed to the optimizer, not the (e.g. Adam-rescaled) parameter change.
+
+    Which mode an agent uses by default is decided by the agent, not here.
+
+    In both modes the parameters' ``.grad`` hold ``lambda`` (float32-rounded) after :meth:`step`.
+    Gradients live in one :class:`FlatParams` buffer, so :meth:`zero_grad` zeroes in place and
+    never sets grads to ``None`` (``set_to_none`` is ignored); zero gradients through this
+    optimizer, not through the base one. A near-zero ``lambda`` (``||lambda|| <= eps * ||g||``,
+    including a zero or non-finite gradient) is replaced by zero and not enqueued; see
+    :attr:`last_stats` for the ``skipped`` flag.
+
+    Args:
+        params: parameters (a single group; all are flattened together).
+        window: ``N``, the number of most recent applied directions projected out; 0 disables.
+        lr: ``alpha`` of eq. 14 (plain mode) or the base optimizer's ``lr``.
+        base: optional optimizer class that takes the step on the projected gradient.
+        base_kwargs: extra keyword arguments for ``base`` (``lr`` is passed separately).
+        eps: relative norm below which ``lambda`` counts as zero (default ``1e-6``).
+        reorth: second Gram-Schmidt pass: ``"auto"`` (when the first removed over half the
+            energy), ``"always"`` or ``"never"`` (the literal one-pass eq. 13); see the module notes.
+    """
+
+    def __init__(
+        self,
+        params: Iterable[nn.Parameter],
+        window: int = 10,
+        lr: float = 3e-4,
+        base: type[torch.optim.Optimizer] | Callable[..., torch.optim.Optimizer] | None = None,
+        base_kwargs: dict[str, Any] | None = None,
+        eps: float = 1e-6,
+        reorth: Literal["auto", "always", "never"] = "auto",
+    ) -> None:
+        if window < 0:
+            raise ValueError(f"window must be >= 0, got {window}")
+        if not eps > 0:
+            raise ValueError(f"eps must be > 0, got {eps}")
+        if reorth not in ("auto", "always", "never"):
+            raise ValueError(f"reorth must be 'auto', 'always' or 'never', got {reorth!r}")
+        if base is None and base_kwargs:
+            raise ValueError("base_kwargs given without a base optimizer")
+        flat = FlatParams(params)
+        super().__init__(flat.params, {"lr": lr})
+        self.window = int(window)
+        self.eps = float(eps)
+        self.reorth = reorth
+        self.base: torch.optim.Optimizer | None = None
+        if base is not None:
+            self.base = base(flat.params, lr=lr, **(base_kwargs or {}))
+            # A flat-buffer base (FlatAdam) re-points the parameters to its own FlatParams:
+            # adopt it, so that both optimizers see the same flat gradient.
+            flat = getattr(self.base, "flat", flat)
+            if not isinstance(flat, FlatParams):
+                raise TypeError("base optimizer's .flat is not a FlatParams")
+            # One set of hyper-parameters: schedulers acting on this optimizer drive the base.
+            self.param_groups = self.base.param_groups
+        self.flat = flat
+        self._check_views()
+
+        n, like = len(self.flat), self.flat.data
+        f64 = {"dtype": torch.float64, "device": like.device}
+        # Rows 0..N-1: the window (ring buffer); row N: scratch slot for skipped directions.
+        self._dirs = torch.zeros(self.window + 1, n, **f64)
+        # 1 / (l.l) per row; 0 for empty rows and the scratch row, so they project nothing.
+        self._inv_sq = torch.zeros(self.window + 1, **f64)
+        self._ptr = torch.zeros((), dtype=torch.int64, device=like.device)  # next slot to write
+        self._count = torch.zeros((), dtype=torch.int64, device=like.device)  # filled slots
+        self._eps_sq = self.eps**2
+        zero = torch.zeros((), **f64)
+        self._last: tuple[torch.Tensor, torch.Tensor, torch.Tensor] = (
+            zero,
+            zero,
+            torch.zeros((), dtype=torch.bool, device=like.device),
+        )
+        self._last_passes = 0
+
+    # ------------------------------------------------------------------ stepping
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        del set_to_none  # the flat views must survive
+        self.flat.zero_grad()
+
+    @torch.no_grad()
+    def step(self, closure: Callable[[], Any] | None = None) -> Any:  # type: ignore[override]
+        """Project the flat gradient (eq. 13), write it to ``.grad``, step (eq. 14), enqueue it."""
+        loss = None
+        if closure is not None:
+            with torch.enable_grad():
+                loss = closure()
+        g = self.flat.grad
+        if self.window == 0:
+            keep = torch.ones((), dtype=torch.bool, device=g.device)
+            g_sq = torch.dot(g, g).to(torch.float64)
+            self._last, self._last_passes = (g_sq, g_sq, keep), 0
+        else:
+            g64 = g.to(torch.float64)  # no copy if already float64; only read below
+            # Eq. 13: c_l = g.l / l.l for every row at once, then lambda = g - sum_l c_l l.
+            coef = torch.mv(self._dirs, g64).mul_(self._inv_sq)
+            lam = torch.addmv(g64, self._dirs.t(), coef, alpha=-1.0)
+            g_sq = torch.dot(g64, g64)
+            lam_sq = torch.dot(lam, lam)
+            passes = 1
+            if self.reorth == "always" or (self.reorth == "auto" and bool(lam_sq < 0.5 * g_sq)):
+                # "Twice is enough": the same projection applied to lambda removes what round-off
+                # and the window's residual non-orthogonality left along the window.
+                coef = torch.mv(self._dirs, lam).mul_(self._inv_sq)
+                lam.addmv_(self._dirs.t(), coef, alpha=-1.0)
+                lam_sq = torch.dot(lam, lam)
+                passes = 2
+            keep = lam_sq > g_sq * self._eps_sq  # False for g = 0 and for NaN/inf
+            lam = torch.where(keep, lam, 0.0)
+            # Enqueue (Algorithm 2) without a host branch: a skipped direction goes to the
+            # scratch row N with coefficient 0; the pointer and count advance only on keep.
+            slot = torch.where(keep, self._ptr, self.window).view(1)
+            self._dirs.index_copy_(0, slot, lam.view(1, -1))
+            self._inv_sq.index_copy_(0, slot, torch.where(keep, lam_sq.reciprocal(), 0.0).view(1))
+            step_k = keep.to(torch.int64)
+            self._ptr.add_(step_k).remainder_(self.window)
+            self._count.add_(step_k).clamp_(max=self.window)
+            self._last, self._last_passes = (g_sq, lam_sq, keep), passes
+            g.copy_(lam)  # the projected gradient, float32-rounded, is what gets applied
+        if self.base is not None:
+            self.base.step()
+        else:
+            self.flat.data.add_(g, alpha=-self.param_groups[0]["lr"])  # eq. 14
+        return loss
+
+    # ------------------------------------------------------------------ inspection
+
+    @property
+    def window_count(self) -> int:
+        """How many directions the window holds now (<= ``window``)."""
+        return int(self._count)
+
+    def directions(self) -> torch.Tensor:
+        """The window as a float64 ``(count, P)`` copy, oldest direction first."""
+        n, ptr = self.window_count, int(self._ptr)
+        if n < self.window:
+            return self._dirs[:n].clone()
+        return torch.cat([self._dirs[ptr : self.window], self._dirs[:ptr]])
+
+    @property
+    def last_stats(self) -> dict[str, torch.Tensor]:
+        """Diagnostics of the last step as 0-d tensors (derived lazily; :meth:`step` never syncs).
+
+        ``grad_norm`` (``||g||``), ``proj_norm`` (``||lambda||`` of eq. 13, before the skip test),
+        ``kept_frac`` (``||applied lambda|| / ||g||``, 0 for a zero gradient), ``removed_frac``
+        (``1 - kept_frac``: share of the gradient norm removed by the projection, 0 for a zero
+        gradient), ``skipped`` (the direction was near zero and not enqueued), ``passes`` (Gram-Schmidt
+        passes done: 0 for ``window=0``, 1 or 2) and ``window`` (the count after the step).
+        """
+        g_sq, lam_sq, keep = self._last
+        has_g = g_sq > 0
+        applied_sq = torch.where(keep, lam_sq, 0.0)
+        kept = torch.where(has_g, (applied_sq / torch.where(has_g, g_sq, 1.0)).sqrt(), 0.0)
+        return {
+            "grad_norm": g_sq.sqrt(),
+            "proj_norm": lam_sq.sqrt(),
+            "kept_frac": kept,
+            "removed_frac": torch.where(has_g, 1.0 - kept, 0.0),
+            "skipped": ~keep,
+            "passes": torch.tensor(self._last_passes),
+            "window": self._count.clone(),
+        }
+
+    # ------------------------------------------------------------------ (de)serialisation
+
+    def state_dict(self) -> dict[str, Any]:
+        """A snapshot (copies, not views): window rows, pointer, count, hyper-parameters, base state."""
+        return {
+            "window": self.window,
+            "eps": self.eps,
+            "reorth": self.reorth,
+            "dirs": self._dirs[: self.window].clone(),
+            "inv_sq": self._inv_sq[: self.window].clone(),
+            "ptr": int(self._ptr),
+            "count": int(self._count),
+            "param_groups": [{k: v for k, v in g.items() if k != "params"} for g in self.param_groups],
+            "base": None if self.base is None else copy.deepcopy(self.base.state_dict()),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if int(state["window"]) != self.window:
+            raise ValueError(f"state has window {state['window']}, this optimizer {self.window}")
+        if tuple(state["dirs"].shape) != (self.window, len(self.flat)):
+            raise ValueError(f"state window shape {tuple(state['dirs'].shape)} does not match")
+        if (state["base"] is None) != (self.base is None):
+            raise ValueError("state and optimizer disagree on whether a base optimizer is used")
+        self._dirs[: self.window].copy_(state["dirs"])
+        self._dirs[self.window].zero_()
+        self._inv_sq[: self.window].copy_(state["inv_sq"])
+        self._inv_sq[self.window] = 0.0
+        self._ptr.fill_(int(state["ptr"]))
+        self._count.fill_(int(state["count"]))
+        self.eps = float(state["eps"])
+        self._eps_sq = self.eps**2
+        self.reorth = state.get("reorth", self.reorth)
+        if self.base is not None:
+            # Deep copy: torch optimizers may keep the loaded tensors themselves as their state.
+            self.base.load_state_dict(copy.deepcopy(state["base"]))
+        else:
+            for group, saved in zip(self.param_groups, state["param_groups"], strict=True):
+                group.update(saved)
+
+    # ------------------------------------------------------------------ helpers
+
+    def _check_views(self) -> None:
+        self.flat.check_views()
+        ptr = self.flat.grad.untyped_storage().data_ptr()
+        for p in self.flat.params:
+            if p.grad is None or p.grad.untyped_storage().data_ptr() != ptr:
+                raise RuntimeError("a parameter's .grad no longer views the flat gradient buffer")

@@ -1,0 +1,245 @@
+"""TDE's networks (paper, Fig. 2): normaliser, CycleGAN generators/discriminators, auto-encoder.
+
+Everything works on *normalised* transition vectors ``tau = concat(s, a, r, s')`` (see
+:class:`Normalizer`); :class:`TDEModel` holds the normaliser with the encoder and decoder so that
+callers pass raw transitions. No batch-norm anywhere: the encoder must give the same ``v`` for a
+transition alone (online, one step at a time) as inside a batch.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from nsrl.agents.networks import mlp
+from nsrl.errors import UsageError
+
+FILE_FORMAT = "nsrl-tde"
+FILE_VERSION = 1
+STD_FLOOR = 1e-6  # a dimension that never varies (e.g. an always-on flag) is centred, not scaled
+
+
+def tau_dim(obs_dim: int, act_dim: int) -> int:
+    """Length of ``tau = concat(s, a, r, s')``."""
+    return 2 * obs_dim + act_dim + 1
+
+
+class Normalizer(nn.Module):
+    """Per-dimension ``(tau - mean) / std`` with the statistics stored as buffers (saved with the model)."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.register_buffer("mean_T", torch.zeros(dim))
+        self.register_buffer("std_T", torch.ones(dim))
+
+    @torch.no_grad()
+    def fit(self, tau_NT: np.ndarray | torch.Tensor) -> Normalizer:
+        """Set the statistics from all collected transitions (shape ``(N, T)``); returns self."""
+        x = torch.as_tensor(np.asarray(tau_NT), dtype=torch.float64)
+        std = x.std(dim=0, unbiased=False)
+        self.mean_T.copy_(x.mean(dim=0))
+        self.std_T.copy_(torch.where(std < STD_FLOOR, torch.ones_like(std), std))
+        return self
+
+    def forward(self, tau_BT: torch.Tensor) -> torch.Tensor:
+        return (tau_BT - self.mean_T) / self.std_T
+
+    def inverse(self, x_BT: torch.Tensor) -> torch.Tensor:
+        return x_BT * self.std_T + self.mean_T
+
+
+class Generator(nn.Module):
+    """A CycleGAN generator ``G: T_i -> T_j`` on normalised transitions, residual around identity.
+
+    The paper's paired transitions are "the same transition but a different ``v``": the same
+    ``(s, a)`` with the reward and next state of the other task. With ``keep`` = ``obs_dim +
+    act_dim`` the generator therefore copies ``(s, a)`` and rewrites only ``(r, s')`` (from the
+    whole ``tau``); ``keep=0`` rewrites every dimension (a plain CycleGAN). The rewrite is
+    ``x + net(x)`` with the last layer initialised to zero, so a generator starts as the
+    identity: cycle consistency (eq. 10) holds at step 0 and the adversarial loss (eq. 11) only
+    has to learn how task ``j`` differs from task ``i``.
+    """
+
+    def __init__(self, dim: int, keep: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        if not 0 <= keep < dim:
+            raise ValueError(f"keep must be in [0, {dim}), got {keep}")
+        self.keep = keep
+        self.net = mlp(dim, dim - keep, hidden)
+        last = self.net[-1]
+        assert isinstance(last, nn.Linear)
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+
+    def forward(self, x_BT: torch.Tensor) -> torch.Tensor:
+        delta_BR = self.net(x_BT)
+        kept_BK, rest_BR = x_BT[:, : self.keep], x_BT[:, self.keep :]
+        return torch.cat([kept_BK, rest_BR + delta_BR], dim=-1)
+
+
+class Discriminator(nn.Module):
+    """A CycleGAN discriminator: one unbounded score per normalised transition (a logit for ``bce``)."""
+
+    def __init__(self, dim: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        self.net = mlp(dim, 1, hidden)
+
+    def forward(self, x_BT: torch.Tensor) -> torch.Tensor:
+        return self.net(x_BT).squeeze(-1)
+
+
+class Encoder(nn.Module):
+    """``enc(tau) -> (u, v)``: time-invariant ``u_BU`` and time-variant ``v_BV`` (unbounded, linear heads)."""
+
+    def __init__(self, dim: int, u_dim: int, v_dim: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        self.u_dim, self.v_dim = u_dim, v_dim
+        self.net = mlp(dim, u_dim + v_dim, hidden)
+
+    def forward(self, x_BT: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.net(x_BT)
+        return out[:, : self.u_dim], out[:, self.u_dim :]
+
+
+class Decoder(nn.Module):
+    """``dec(u, v) -> tau`` (normalised); ``dec(u, 0)`` is the time-invariant reconstruction of eq. 7."""
+
+    def __init__(self, dim: int, u_dim: int, v_dim: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        self.net = mlp(u_dim + v_dim, dim, hidden)
+
+    def forward(self, u_BU: torch.Tensor, v_BV: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([u_BU, v_BV], dim=-1))
+
+
+class TDEModel(nn.Module):
+    """The fitted task decomposition: normaliser + encoder + decoder (paper, Fig. 2 right).
+
+    Args:
+        obs_dim: length of a (flattened) observation.
+        act_dim: length of an action vector (a discrete action is one-hot, ``act_dim = n``).
+        u_dim: size of the time-invariant code ``u``.
+        v_dim: size of the time-variant code ``v`` (the task embedding the agent consumes).
+        hidden: hidden layer sizes of the encoder and of the decoder.
+        discrete: whether actions are indices to one-hot encode (``infer_v`` takes an int then).
+        hidden_names: names of the hidden parameters of the env it was fitted on (informative).
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        u_dim: int,
+        v_dim: int,
+        hidden: Sequence[int],
+        discrete: bool = False,
+        hidden_names: Sequence[str] = (),
+    ) -> None:
+        super().__init__()
+        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        self.u_dim, self.v_dim = int(u_dim), int(v_dim)
+        self.hidden = tuple(int(h) for h in hidden)
+        self.discrete = bool(discrete)
+        self.hidden_names = tuple(hidden_names)
+        dim = tau_dim(self.obs_dim, self.act_dim)
+        self.normalizer = Normalizer(dim)
+        self.encoder = Encoder(dim, self.u_dim, self.v_dim, self.hidden)
+        self.decoder = Decoder(dim, self.u_dim, self.v_dim, self.hidden)
+
+    @property
+    def tau_dim(self) -> int:
+        return tau_dim(self.obs_dim, self.act_dim)
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "obs_dim": self.obs_dim, "act_dim": self.act_dim, "u_dim": self.u_dim, "v_dim": self.v_dim,
+            "hidden": list(self.hidden), "discrete": self.discrete, "hidden_names": list(self.hidden_names),
+        }
+
+    # -- inference ------------------------------------------------------------------------------
+    def encode(self, tau_BT: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Raw transitions ``(B, T)`` -> ``(u_BU, v_BV)``."""
+        if tau_BT.dim() != 2 or tau_BT.shape[-1] != self.tau_dim:
+            raise ValueError(f"expected transitions of shape (B, {self.tau_dim}), got {tuple(tau_BT.shape)}")
+        return self.encoder(self.normalizer(tau_BT))
+
+    def transition(self, s: Any, a: Any, r: float, s2: Any) -> np.ndarray:
+        """``tau = concat(s, a, r, s')`` as float32 (a discrete action becomes one-hot)."""
+        s_O = np.asarray(s, dtype=np.float32).reshape(-1)
+        s2_O = np.asarray(s2, dtype=np.float32).reshape(-1)
+        if self.discrete:
+            a_A = np.zeros(self.act_dim, dtype=np.float32)
+            a_A[int(np.asarray(a).reshape(()))] = 1.0
+        else:
+            a_A = np.asarray(a, dtype=np.float32).reshape(-1)
+        if s_O.size != self.obs_dim or s2_O.size != self.obs_dim or a_A.size != self.act_dim:
+            raise ValueError(
+                f"transition shapes obs {s_O.size}/{s2_O.size}, action {a_A.size} do not match the"
+                f" model's obs_dim {self.obs_dim}, act_dim {self.act_dim}"
+            )
+        return np.concatenate([s_O, a_A, np.array([r], dtype=np.float32), s2_O])
+
+    @torch.no_grad()
+    def infer_v(self, s: Any, a: Any, r: float, s2: Any) -> np.ndarray:
+        """``v`` of ONE transition ``(s, a, r, s')``, shape ``(v_dim,)`` float32 (for online use)."""
+        tau_1T = torch.from_numpy(self.transition(s, a, r, s2))[None]
+        return self.encode(tau_1T)[1][0].numpy().astype(np.float32)
+
+    # -- files ----------------------------------------------------------------------------------
+    def save(self, path: str | Path, extra: dict[str, Any] | None = None) -> Path:
+        """Write config, normalisation statistics and weights to ``path`` (temp file + atomic rename)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        payload = {
+            "format": FILE_FORMAT, "version": FILE_VERSION, "config": self.config(),
+            "state_dict": {k: v.detach().clone() for k, v in self.state_dict().items()},
+            "extra": extra or {},
+        }
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(payload, tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, obs_dim: int | None = None, act_dim: int | None = None) -> TDEModel:
+        """Read a file written by :meth:`save`; with ``obs_dim``/``act_dim``, check they match."""
+        model, _ = load_with_extra(path, obs_dim=obs_dim, act_dim=act_dim)
+        return model
+
+
+def load_with_extra(
+    path: str | Path, obs_dim: int | None = None, act_dim: int | None = None
+) -> tuple[TDEModel, dict[str, Any]]:
+    """Like :meth:`TDEModel.load`, also returning the ``extra`` dict saved with it (fit config, ...)."""
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"no TDE model file {str(path)!r}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # noqa: BLE001 -- any unreadable file is the user's error here
+        raise UsageError(f"cannot read TDE model {str(path)!r}: {type(e).__name__}") from None
+    if not isinstance(payload, dict) or payload.get("format") != FILE_FORMAT:
+        raise UsageError(f"{str(path)!r} is not an nsrl TDE model file")
+    if payload.get("version") != FILE_VERSION:
+        raise UsageError(f"{str(path)!r} has TDE file version {payload.get('version')}, expected {FILE_VERSION}")
+    cfg = payload["config"]
+    mismatch = (obs_dim is not None and obs_dim != cfg["obs_dim"]) or (
+        act_dim is not None and act_dim != cfg["act_dim"]
+    )
+    if mismatch:
+        raise UsageError(
+            f"TDE model {str(path)!r} was fitted for obs_dim={cfg['obs_dim']}, act_dim={cfg['act_dim']};"
+            f" this env has obs_dim={obs_dim}, act_dim={act_dim}"
+        )
+    model = TDEModel(**cfg)
+    model.load_state_dict(payload["state_dict"])
+    model.eval()
+    return model, payload.get("extra", {})
