@@ -38,8 +38,9 @@ def test_flat_adam_state_dict_round_trip():
     net2 = torch.nn.Linear(3, 3)
     opt2 = FlatAdam(net2.parameters(), lr=0.5)
     opt2.load_state_dict(opt.state_dict())
-    assert opt2.steps == 1 and opt2.param_groups[0]["lr"] == 0.1
-    assert torch.equal(opt2.exp_avg, opt.exp_avg)
+    assert opt2.param_groups[0]["lr"] == 0.1
+    s1, s2 = opt.state_dict()["state"][0], opt2.state_dict()["state"][0]
+    assert float(s2["step"]) == 1 and torch.equal(s1["exp_avg"], s2["exp_avg"])
 
 
 def test_twin_q_members_are_independent_and_shapes():

@@ -1,14 +1,13 @@
-"""Parameters and gradients as views of ONE flat tensor, and an Adam that updates it in 5 ops.
+"""Parameters and gradients as views of ONE flat tensor, and an Adam that steps it as one.
 
-Why: for the small MLPs of RL on a CPU, per-op overhead rivals arithmetic. ``torch.optim.Adam``
-touches every parameter tensor separately (even its fused kernel measured ~0.43 ms per step for a
-twin 256x256 critic here); with a flat buffer an Adam step is a handful of vector ops (~0.05 ms).
-The flat gradient is also exactly what gradient projections (the paper's OGD, eq. 13) work on.
+Why: for the small MLPs of RL on a CPU, per-op overhead rivals arithmetic, and an optimizer
+touches every parameter tensor separately. With a flat buffer a step is one kernel over one
+tensor. The flat gradient is also exactly what gradient projections (the paper's OGD, eq. 13)
+work on.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 from typing import Any
 
@@ -39,6 +38,9 @@ class FlatParams:
             p.data = self.data[offset : offset + k].view_as(p)
             p.grad = self.grad[offset : offset + k].view_as(p)
             offset += k
+        # The whole buffer as one parameter, for optimizers that should see a single tensor.
+        self.param = nn.Parameter(self.data, requires_grad=False)
+        self.param.grad = self.grad
 
     def __len__(self) -> int:
         return self.data.numel()
@@ -56,7 +58,11 @@ class FlatParams:
 
 
 class FlatAdam(torch.optim.Optimizer):
-    """Adam (Kingma & Ba 2015) on a :class:`FlatParams` buffer; same math as ``torch.optim.Adam``."""
+    """``torch.optim.Adam`` (fused kernel) stepping ONE flat tensor instead of one per parameter.
+
+    Same math as ``torch.optim.Adam``; on the twin 256x256 critic a step measured ~0.12 ms here
+    against ~0.43 ms for Adam's own fused kernel over the separate tensors.
+    """
 
     def __init__(
         self,
@@ -68,9 +74,9 @@ class FlatAdam(torch.optim.Optimizer):
         params = list(params)
         super().__init__(params, {"lr": lr, "betas": betas, "eps": eps})
         self.flat = FlatParams(params)
-        self.exp_avg = torch.zeros_like(self.flat.data)
-        self.exp_avg_sq = torch.zeros_like(self.flat.data)
-        self.steps = 0
+        fused = self.flat.data.device.type in ("cpu", "cuda")
+        self.inner = torch.optim.Adam([self.flat.param], lr=lr, betas=betas, eps=eps, fused=fused)
+        self.param_groups = self.inner.param_groups  # one source of truth for lr etc.
 
     def zero_grad(self, set_to_none: bool = True) -> None:
         del set_to_none  # the flat views must survive; zeroing in place is one op anyway
@@ -79,30 +85,11 @@ class FlatAdam(torch.optim.Optimizer):
     @torch.no_grad()
     def step(self, closure: Any = None) -> None:  # type: ignore[override]
         assert closure is None, "FlatAdam does not take a closure"
-        group = self.param_groups[0]
-        lr, (b1, b2), eps = group["lr"], group["betas"], group["eps"]
-        self.steps += 1
-        g = self.flat.grad
-        self.exp_avg.lerp_(g, 1 - b1)
-        self.exp_avg_sq.mul_(b2).addcmul_(g, g, value=1 - b2)
-        bc1 = 1 - b1**self.steps
-        bc2 = 1 - b2**self.steps
-        denom = self.exp_avg_sq.sqrt().div_(math.sqrt(bc2)).add_(eps)
-        self.flat.data.addcdiv_(self.exp_avg, denom, value=-lr / bc1)
+        self.inner.step()
 
     def state_dict(self) -> dict[str, Any]:
-        return {
-            "exp_avg": self.exp_avg.clone(),
-            "exp_avg_sq": self.exp_avg_sq.clone(),
-            "steps": self.steps,
-            "param_groups": [
-                {k: v for k, v in g.items() if k != "params"} for g in self.param_groups
-            ],
-        }
+        return self.inner.state_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.exp_avg.copy_(state["exp_avg"])
-        self.exp_avg_sq.copy_(state["exp_avg_sq"])
-        self.steps = int(state["steps"])
-        for group, saved in zip(self.param_groups, state["param_groups"], strict=True):
-            group.update(saved)
+        self.inner.load_state_dict(state)
+        self.param_groups = self.inner.param_groups  # torch rebuilt the list

@@ -21,15 +21,15 @@ unit round-off), and, worse, it inherits the window's own loss of orthogonality 
 ``||Sigma|| / ||lambda||`` (removed over kept norm, eq. 18 notation). That factor exceeds 1 whenever
 the projection removes more than half of the gradient's energy, and since each new ``lambda``
 joins the window the error compounds geometrically: on a stream of gradients that mostly lie in a
-slowly changing low-dimensional subspace (what consecutive RL minibatches look like) one pass reaches
-cosines of ~1 within a couple of hundred steps in float32 *and* in float64 (float64 only delays it).
+low-dimensional subspace (plausible for consecutive RL minibatches) one pass reached cosines of ~1
+within 150-300 steps in float32 *and* in float64 (float64 only delays it; see tests/test_ogd.py).
 Two measures, both leaving exact-arithmetic eq. 13 unchanged:
 
 * the window and the projection are float64 (``u ~ 1e-16`` instead of ``6e-8``);
 * "twice is enough" (Giraud et al. 2005): a second Gram-Schmidt pass of ``lambda`` against the
   window, by default only when it is needed, i.e. when the first pass removed more than half of the
   energy, ``||lambda||^2 < ||g||^2 / 2`` (the Daniel-Gragg-Kaufman-Stewart criterion; below that
-  the amplification factor is <= 1 and nothing compounds). ``reorth="always"`` makes it
+  the amplification factor is <= 1, so errors grow at most additively). ``reorth="always"`` makes it
   unconditional (branch-free, two more matrix-vector products), ``"never"`` gives the literal
   one-pass formula.
 
@@ -40,9 +40,10 @@ window span, e.g. the same gradient twice) or come from a zero/non-finite gradie
 zeroed and not enqueued, so no projection ever divides by ~0 and the window never holds noise.
 
 Cost. The window is a preallocated ``(N + 1, P)`` float64 ring buffer (the extra row is a scratch
-slot that skipped directions are written to, so a step has no data-dependent Python branch and
-no data-dependent Python branch other than the "auto" re-orthogonalisation test, one read of a CPU
-scalar); a pass is two matrix-vector products (``G @ g`` and ``G.T @ c``), O(N * P).
+slot that skipped directions are written to, so the skip needs no data-dependent branch; the only
+host read in a step is the "auto" re-orthogonalisation test, one CPU scalar); a pass is two
+matrix-vector products (``G @ g`` and ``G.T @ c``), O(N * P). Measured on this machine with one
+thread, P = 140k (a twin 256x256 critic), N = 10: about 2 ms per pass.
 """
 
 from __future__ import annotations
