@@ -8,7 +8,7 @@ from nsrl.agents import EnvSpec, SACConfig, make_agent
 from nsrl.agents.buffers import Batch, ReplayBuffer
 from nsrl.agents.networks import TanhGaussianActor, TwinQ
 from nsrl.agents.sac import SACLearner
-from nsrl.agents.sac_losses import actor_loss, critic_loss
+from nsrl.agents.sac_losses import actor_loss, alpha_loss, critic_loss, soft_target
 from nsrl.envs import make_env
 from nsrl.optim.flat import FlatAdam
 
@@ -68,7 +68,8 @@ def batch(n=16, obs_dim=3, act_dim=1):
 
 def test_critic_loss_reaches_only_the_critic():
     actor, critic, target = TanhGaussianActor(3, 1, [8]), TwinQ(3, 1, [8]), TwinQ(3, 1, [8])
-    loss, _ = critic_loss(batch(), actor, critic, target, torch.tensor(0.2), 0.99)
+    b = batch()
+    loss, _ = critic_loss(b, critic, soft_target(b, actor, target, torch.tensor(0.2), 0.99))
     loss.backward()
     assert all(p.grad is not None for p in critic.parameters())
     assert all(p.grad is None for p in actor.parameters())
@@ -90,7 +91,7 @@ def test_terminal_transitions_do_not_bootstrap():
     b.terminated_B = torch.ones(16)
     with torch.no_grad():
         target.net.layers[-1].bias.fill_(1e6)  # a huge next-state value must not leak in
-    loss, _ = critic_loss(b, actor, critic, target, torch.tensor(0.2), 0.99)
+    loss, _ = critic_loss(b, critic, soft_target(b, actor, target, torch.tensor(0.2), 0.99))
     assert loss.item() < 1e3
 
 
@@ -152,3 +153,40 @@ def test_sac_learns_pendulum():
             obs, info = env.reset()
             agent.begin_episode(obs, info)
     assert np.mean(returns[-5:]) > -400, returns
+
+
+def test_parallel_update_is_deterministic_and_matches_its_sequential_definition():
+    """parallel_update = the actor steps against the critic from before the critic step."""
+    cfg = SACConfig(hidden_sizes=[16, 16], batch_size=16, parallel_update=True)
+    torch.manual_seed(0)
+    a = SACLearner(3, 1, cfg)
+    torch.manual_seed(0)
+    b = SACLearner(3, 1, cfg)
+    data = [batch() for _ in range(5)]
+    for learner in (a, b):
+        torch.manual_seed(1)
+        for d in data:
+            learner.update(d)
+    for pa, pb in zip(a.actor.parameters(), b.actor.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    # reference: sequential with the actor's loss on the pre-step critic and the same noise
+    torch.manual_seed(0)
+    ref = SACLearner(3, 1, SACConfig(hidden_sizes=[16, 16], batch_size=16))
+    frozen = TwinQ(3, 1, [16, 16]).requires_grad_(False)
+    torch.manual_seed(1)
+    for d in data:
+        alpha = ref.log_alpha.detach().exp()
+        target = soft_target(d, ref.actor, ref.critic_target, alpha, 0.99)
+        frozen.load_state_dict(ref.critic.state_dict())
+        eps = torch.randn(16, 1)
+        ref._critic_step(d, target)
+        _, logp = ref._actor_step(d.obs_BO, frozen, alpha, eps)
+        ref.alpha_opt.zero_grad()
+        alpha_loss(ref.log_alpha, logp, ref.target_entropy).backward()
+        ref.alpha_opt.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(ref._target_params, ref._critic_params, 0.005)
+    for pa, pr in zip(a.actor.parameters(), ref.actor.parameters(), strict=True):
+        assert torch.allclose(pa, pr, atol=1e-6)
+    for pa, pr in zip(a.critic.parameters(), ref.critic.parameters(), strict=True):
+        assert torch.allclose(pa, pr, atol=1e-6)

@@ -85,11 +85,17 @@ class TanhGaussianActor(nn.Module):
         log_std_BA = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(raw_BA) + 1)
         return mean_BA, log_std_BA
 
-    def sample(self, obs_BO: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """A reparameterised action in [-1, 1] and its log-probability ``logp_B``."""
+    def sample(
+        self, obs_BO: torch.Tensor, eps_BA: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action in [-1, 1] and its log-probability ``logp_B``.
+
+        ``eps_BA`` is the standard-normal noise; drawn here when not given.
+        """
         mean_BA, log_std_BA = self.dist_params(obs_BO)
         std_BA = log_std_BA.exp()
-        eps_BA = torch.randn_like(mean_BA)
+        if eps_BA is None:
+            eps_BA = torch.randn_like(mean_BA)
         pre_BA = mean_BA + std_BA * eps_BA
         act_BA = torch.tanh(pre_BA)
         # log N(pre; mean, std) - log|d tanh/d pre|, the latter in the stable softplus form.

@@ -8,6 +8,7 @@ besides the observation). ``sac`` and ``oracle`` differ only in their context.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,7 +19,7 @@ from torch import nn
 from nsrl.agents.base import Agent, Context, EnvSpec, NoContext, OracleContext, register_agent
 from nsrl.agents.buffers import Batch, ReplayBuffer
 from nsrl.agents.networks import TanhGaussianActor, TwinQ
-from nsrl.agents.sac_losses import actor_loss, alpha_loss, critic_loss
+from nsrl.agents.sac_losses import actor_loss, alpha_loss, critic_loss, soft_target
 from nsrl.optim.flat import FlatAdam
 
 OptimizerFactory = Callable[[Iterable[nn.Parameter], float], torch.optim.Optimizer]
@@ -48,8 +49,11 @@ class SACConfig:
     """Initial entropy temperature."""
     target_entropy: float | None = None
     """Entropy target; None means -action_dim."""
+    parallel_update: bool = False
+    """Run the actor and critic halves of an update on two threads (two cores). The actor then
+    steps against the critic from *before* this step's critic update instead of after it."""
     compile: bool = False
-    """torch.compile the update (faster for long runs, ~1 min of compile at start)."""
+    """torch.compile the update (measured slower than eager on the 2-core CPU; for other hardware)."""
 
 
 def adam(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:
@@ -82,6 +86,11 @@ class SACLearner:
         self.alpha_opt = adam([self.log_alpha], cfg.lr)
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
+        self._pool: ThreadPoolExecutor | None = None
+        if cfg.parallel_update:
+            self._snapshot = TwinQ(obs_dim, act_dim, cfg.hidden_sizes).requires_grad_(False)
+            self._snapshot_params = list(self._snapshot.parameters())
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="sac-actor")
         self._step = torch.compile(self._update) if cfg.compile else self._update
 
     def update(self, batch: Batch) -> torch.Tensor:
@@ -90,23 +99,22 @@ class SACLearner:
 
     def _update(self, batch: Batch) -> torch.Tensor:
         alpha = self.log_alpha.detach().exp()
-
-        c_loss, q_mean = critic_loss(
-            batch, self.actor, self.critic, self.critic_target, alpha, self.cfg.gamma
-        )
-        self.critic_opt.zero_grad(set_to_none=True)
-        c_loss.backward()
-        self.critic_opt.step()
-
-        # Freeze the critic so the actor's backward computes no critic weight gradients.
-        for p in self._critic_params:
-            p.requires_grad_(False)
-        a_loss, logp_B = actor_loss(batch.obs_BO, self.actor, self.critic, alpha)
-        self.actor_opt.zero_grad(set_to_none=True)
-        a_loss.backward()
-        self.actor_opt.step()
-        for p in self._critic_params:
-            p.requires_grad_(True)
+        target_B = soft_target(batch, self.actor, self.critic_target, alpha, self.cfg.gamma)
+        if self._pool is None:
+            c_loss, q_mean = self._critic_step(batch, target_B)
+            # Freeze the critic so the actor's backward computes no critic weight gradients.
+            self.critic.requires_grad_(False)
+            a_loss, logp_B = self._actor_step(batch.obs_BO, self.critic, alpha, None)
+            self.critic.requires_grad_(True)
+        else:
+            # The actor half runs on a second core against a frozen copy of the critic taken
+            # before this step's critic update; the noise is drawn here so runs stay deterministic.
+            with torch.no_grad():
+                torch._foreach_copy_(self._snapshot_params, self._critic_params)
+            eps_BA = torch.randn(batch.obs_BO.shape[0], self.actor.act_dim)
+            future = self._pool.submit(self._actor_step, batch.obs_BO, self._snapshot, alpha, eps_BA)
+            c_loss, q_mean = self._critic_step(batch, target_B)
+            a_loss, logp_B = future.result()
 
         t_loss = alpha_loss(self.log_alpha, logp_B, self.target_entropy)
         self.alpha_opt.zero_grad(set_to_none=True)
@@ -116,6 +124,22 @@ class SACLearner:
         with torch.no_grad():
             torch._foreach_lerp_(self._target_params, self._critic_params, self.cfg.tau)
         return torch.stack([c_loss.detach(), a_loss.detach(), alpha, q_mean, -logp_B.detach().mean()])
+
+    def _critic_step(self, batch: Batch, target_B: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        c_loss, q_mean = critic_loss(batch, self.critic, target_B)
+        self.critic_opt.zero_grad(set_to_none=True)
+        c_loss.backward()
+        self.critic_opt.step()
+        return c_loss, q_mean
+
+    def _actor_step(
+        self, obs_BO: torch.Tensor, critic: TwinQ, alpha: torch.Tensor, eps_BA: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        a_loss, logp_B = actor_loss(obs_BO, self.actor, critic, alpha, eps_BA)
+        self.actor_opt.zero_grad(set_to_none=True)
+        a_loss.backward()
+        self.actor_opt.step()
+        return a_loss, logp_B
 
     STAT_NAMES = ("critic_loss", "actor_loss", "alpha", "q_mean", "entropy")
 

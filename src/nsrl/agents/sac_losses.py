@@ -12,23 +12,26 @@ from nsrl.agents.buffers import Batch
 from nsrl.agents.networks import TanhGaussianActor, TwinQ
 
 
-def critic_loss(
+@torch.no_grad()
+def soft_target(
     batch: Batch,
     actor: TanhGaussianActor,
-    critic: TwinQ,
     critic_target: TwinQ,
     alpha: torch.Tensor,
     gamma: float,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Soft Bellman error of both Qs against the clipped double-Q target.
+    eps_BA: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """The clipped double-Q soft Bellman target ``target_B`` (no gradient).
 
-    Returns ``(loss, q_KB.mean())``; the target is built without gradient.
+    ``r + gamma * (1 - terminated) * (min_k Q'_k(s', a') - alpha * log pi(a'|s'))``, a' ~ pi(s').
     """
-    with torch.no_grad():
-        next_act_BA, next_logp_B = actor.sample(batch.next_obs_BO)
-        next_q_B = critic_target(batch.next_obs_BO, next_act_BA).min(dim=0).values
-        soft_v_B = next_q_B - alpha * next_logp_B
-        target_B = batch.rew_B + gamma * (1.0 - batch.terminated_B) * soft_v_B
+    next_act_BA, next_logp_B = actor.sample(batch.next_obs_BO, eps_BA)
+    next_q_B = critic_target(batch.next_obs_BO, next_act_BA).min(dim=0).values
+    return batch.rew_B + gamma * (1.0 - batch.terminated_B) * (next_q_B - alpha * next_logp_B)
+
+
+def critic_loss(batch: Batch, critic: TwinQ, target_B: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Soft Bellman error of both Qs against ``target_B``; returns ``(loss, q_KB.mean())``."""
     q_KB = critic(batch.obs_BO, batch.act_BA)
     # Sum over the two Qs, mean over the batch: each Q gets the usual MSE gradient.
     loss = 0.5 * (q_KB - target_B).pow(2).mean(dim=1).sum()
@@ -36,13 +39,18 @@ def critic_loss(
 
 
 def actor_loss(
-    obs_BO: torch.Tensor, actor: TanhGaussianActor, critic: TwinQ, alpha: torch.Tensor
+    obs_BO: torch.Tensor,
+    actor: TanhGaussianActor,
+    critic: TwinQ,
+    alpha: torch.Tensor,
+    eps_BA: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``E[alpha * log pi(a|s) - min_k Q_k(s, a)]``; returns ``(loss, logp_B)``.
 
-    The caller freezes the critic's parameters, so only the actor receives gradients.
+    The caller freezes the critic's parameters (or passes a frozen copy), so only the actor
+    receives gradients.
     """
-    act_BA, logp_B = actor.sample(obs_BO)
+    act_BA, logp_B = actor.sample(obs_BO, eps_BA)
     q_B = critic(obs_BO, act_BA).min(dim=0).values
     return (alpha * logp_B - q_B).mean(), logp_B
 
