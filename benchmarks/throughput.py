@@ -5,8 +5,8 @@ learning starts 1000, one gradient step per env step, automatic entropy). Steps/
 over the learning phase only (after ``learning_starts``). The two are interleaved, repeat by
 repeat, so a noisy neighbour on the machine slows both alike; the median is reported.
 
-    python benchmarks/throughput.py                      # Pendulum-v1 and nsrl/Nav2D-v0, 1 and 2 threads
-    python benchmarks/throughput.py --envs Pendulum-v1 --threads 2 --steps 2000
+    python benchmarks/throughput.py                      # Pendulum-v1 and nsrl/Nav2D-v0, 1 and 2 cores
+    python benchmarks/throughput.py --envs Pendulum-v1 --cores 2 --steps 2000
 """
 
 from __future__ import annotations
@@ -38,13 +38,14 @@ def make(env_id: str):
     return make_env(env_id, hidden=["g=9.8:9.81"], dynamics=0.0)
 
 
-def nsrl_sps(env_id: str, steps: int, threads: int, precision: str) -> float:
+def nsrl_sps(env_id: str, steps: int, threads: int, precision: str, parallel: bool) -> float:
     torch.set_num_threads(threads)
     torch.set_float32_matmul_precision(precision)
     torch.set_flush_denormal(True)
     torch.manual_seed(0)
     env = make(env_id)
-    agent = make_agent("sac", EnvSpec.from_env(env), SACConfig(learning_starts=LEARNING_STARTS), 0)
+    cfg = SACConfig(learning_starts=LEARNING_STARTS, parallel_update=parallel)
+    agent = make_agent("sac", EnvSpec.from_env(env), cfg, 0)
     obs, info = env.reset(seed=0)
     agent.begin_episode(obs, info)
     t0 = 0.0
@@ -93,29 +94,46 @@ def git_sha() -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--envs", nargs="+", default=["Pendulum-v1", "nsrl/Nav2D-v0"])
-    ap.add_argument("--threads", nargs="+", type=int, default=[1, 2])
+    ap.add_argument("--cores", nargs="+", type=int, default=[1, 2], help="core counts to compare")
     ap.add_argument("--steps", type=int, default=2000, help="measured steps after learning starts")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--precision", default="highest", help="nsrl's fp32 matmul precision")
     ap.add_argument("--csv", type=Path, default=Path("results/throughput.csv"))
     args = ap.parse_args()
 
+    # (label, library, torch threads, parallel_update, cores used)
+    setups = [("sb3", "sb3", 1, False, 1), ("nsrl", "nsrl", 1, False, 1),
+              ("sb3", "sb3", 2, False, 2), ("nsrl", "nsrl", 2, False, 2),
+              ("nsrl parallel_update", "nsrl", 1, True, 2)]
+    setups = [x for x in setups if x[4] in args.cores]
     rows = []
     print(f"nsrl {nsrl.__version__} @ {git_sha()} | torch {torch.__version__} | "
           f"{platform.processor() or platform.machine()} | {len(os.sched_getaffinity(0))} cores")
-    print(f"{'env':16} {'threads':>7} {'nsrl steps/s':>13} {'sb3 steps/s':>12} {'ratio':>6}")
+    print(f"{'env':16} {'setup':22} {'threads':>7} {'cores':>5} {'steps/s':>8}  runs")
     for env_id in args.envs:
-        for threads in args.threads:
-            ours, theirs = [], []
-            for _ in range(args.repeats):
-                ours.append(nsrl_sps(env_id, args.steps, threads, args.precision))
-                theirs.append(sb3_sps(env_id, args.steps, threads))
-            o, s = statistics.median(ours), statistics.median(theirs)
-            print(f"{env_id:16} {threads:>7} {o:>13.1f} {s:>12.1f} {o / s:>6.2f}", flush=True)
-            rows.append({"env": env_id, "threads": threads, "nsrl_sps": round(o, 1),
-                         "sb3_sps": round(s, 1), "ratio": round(o / s, 2),
-                         "nsrl_runs": " ".join(f"{x:.1f}" for x in ours),
-                         "sb3_runs": " ".join(f"{x:.1f}" for x in theirs)})
+        results: dict[tuple, list[float]] = {x: [] for x in setups}
+        for _ in range(args.repeats):  # interleaved, so load on the machine hits all alike
+            for x in setups:
+                label, lib, threads, parallel, _cores = x
+                if lib == "sb3":
+                    results[x].append(sb3_sps(env_id, args.steps, threads))
+                else:
+                    results[x].append(nsrl_sps(env_id, args.steps, threads, args.precision, parallel))
+        for x, runs in results.items():
+            label, lib, threads, parallel, cores = x
+            med = statistics.median(runs)
+            print(f"{env_id:16} {label:22} {threads:>7} {cores:>5} {med:>8.1f}  "
+                  + " ".join(f"{r:.1f}" for r in runs))
+            rows.append({"env": env_id, "setup": label, "threads": threads, "cores": cores,
+                         "steps_per_s": round(med, 1), "runs": " ".join(f"{r:.1f}" for r in runs)})
+        for cores in sorted(set(args.cores)):
+            best = {lib: max(statistics.median(r) for x, r in results.items()
+                             if x[1] == lib and x[4] == cores) for lib in ("nsrl", "sb3")}
+            ratio = best["nsrl"] / best["sb3"]
+            print(f"{env_id:16} best on {cores} core(s): nsrl {best['nsrl']:.1f} / sb3 {best['sb3']:.1f}"
+                  f" = {ratio:.2f}x")
+            rows.append({"env": env_id, "setup": f"ratio best-of {cores} core(s)", "threads": "",
+                         "cores": cores, "steps_per_s": round(ratio, 2), "runs": ""})
     args.csv.parent.mkdir(parents=True, exist_ok=True)
     with open(args.csv, "w", newline="") as f:
         meta = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "git": git_sha(),
