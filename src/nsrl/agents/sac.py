@@ -227,8 +227,9 @@ class SACAgent(Agent):
         info: dict[str, Any],
         learn: bool = True,
     ) -> None:
-        del action  # the squashed action from act() is what the critic learns on
-        next_ctx = self.context.step(self._obs, self._act, reward, next_obs, info)
+        # The context sees the env's action (as a transition (s, a, r, s') records it); the
+        # critic learns on the squashed action from act().
+        next_ctx = self.context.step(self._obs, action, reward, next_obs, info)
         next_aug = self._augment(next_obs, next_ctx)
         if learn:
             self.buffer.add(self._aug, self._act, reward, next_aug, terminated)
