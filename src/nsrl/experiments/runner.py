@@ -162,7 +162,8 @@ class Run:
             loop.wall = time.perf_counter() - t_start
             self._checkpoint(ckpt_dir, metrics.rows, finished=True)
         finally:
-            progress.update(loop.step)
+            if loop.step % cfg.train.log_every:
+                progress.update(loop.step)  # the last, partial interval
             progress.close()
             metrics.close()
             tb.close()
