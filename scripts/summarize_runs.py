@@ -19,7 +19,8 @@ from pathlib import Path
 
 def summarize(run: Path) -> dict:
     cfg = tomllib.loads((run / "config.toml").read_text())
-    rows = list(csv.DictReader(open(run / "metrics.csv", newline="")))
+    with open(run / "metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
     steps = cfg["train"]["steps"]
     late = [r for r in rows if int(r["step"]) >= steps * 2 / 3]
     train = [float(r["return"]) for r in late if r["phase"] == "train"]
