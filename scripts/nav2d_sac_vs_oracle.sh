@@ -20,7 +20,7 @@ export -f one; export OUT STEPS NSRL
 mkdir -p "$OUT"
 printf '%s\n' "sac 0" "oracle 0" "sac 1" "oracle 1" "sac 2" "oracle 2" |
   xargs -P 2 -L 1 bash -c 'one $0 $1'
-.venv/bin/nsrl plot "$OUT"/sac-s* "$OUT"/oracle-s* --out "$OUT/train.png" \
+.venv/bin/nsrl plot "$OUT"/sac-s[0-9] "$OUT"/oracle-s[0-9] --out "$OUT/train.png" \
   --title "Nav2D, high dynamics + high uncertainty (train episodes)"
-.venv/bin/nsrl plot "$OUT"/sac-s* "$OUT"/oracle-s* --out "$OUT/eval.png" --phase eval \
+.venv/bin/nsrl plot "$OUT"/sac-s[0-9] "$OUT"/oracle-s[0-9] --out "$OUT/eval.png" --phase eval \
   --title "Nav2D, high dynamics + high uncertainty (deterministic eval, 10 episodes)"

@@ -104,9 +104,14 @@ def _coerce(value: Any, typ: Any, where: str) -> Any:
         raise UsageError(f"config: {where} has a bad value {value!r}")
     if origin is list:
         (item,) = typing.get_args(typ)
-        if not isinstance(value, list):
+        if not isinstance(value, list | tuple):
             raise UsageError(f"config: {where} must be a list")
         return [_coerce(v, item, where) for v in value]
+    if origin is tuple:  # tuple[X, ...]
+        item = typing.get_args(typ)[0]
+        if not isinstance(value, list | tuple):
+            raise UsageError(f"config: {where} must be a list")
+        return tuple(_coerce(v, item, where) for v in value)
     if origin is dict or typ is dict:
         if not isinstance(value, dict):
             raise UsageError(f"config: {where} must be a table")

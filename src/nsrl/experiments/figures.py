@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import tomllib
+import warnings
 from collections import defaultdict
 from pathlib import Path
 
@@ -73,10 +74,12 @@ def plot_runs(
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, curves in groups.items():
         arr = np.vstack(curves)
-        mean = np.nanmean(arr, axis=0)
+        with warnings.catch_warnings():  # bins before a run's first row are all-NaN: left blank
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(arr, axis=0)
+            se = np.nanstd(arr, axis=0) / np.sqrt(len(curves))
         ax.plot(centers, mean, label=f"{label} (n={len(curves)})")
         if len(curves) > 1:
-            se = np.nanstd(arr, axis=0) / np.sqrt(len(curves))
             ax.fill_between(centers, mean - se, mean + se, alpha=0.25)
     ax.set_xlabel("env steps")
     ax.set_ylabel(f"{phase} episode return")
