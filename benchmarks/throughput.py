@@ -25,7 +25,7 @@ from pathlib import Path
 import torch
 
 import nsrl
-from nsrl.agents import EnvSpec, SACConfig, make_agent
+from nsrl.agents import EnvSpec, SACAgent, SACConfig
 from nsrl.envs import make_env
 
 LEARNING_STARTS = 1000
@@ -45,7 +45,7 @@ def nsrl_sps(env_id: str, steps: int, threads: int, precision: str, parallel: bo
     torch.manual_seed(0)
     env = make(env_id)
     cfg = SACConfig(learning_starts=LEARNING_STARTS, parallel_update=parallel)
-    agent = make_agent("sac", EnvSpec.from_env(env), cfg, 0)
+    agent = SACAgent(EnvSpec.from_env(env), cfg, 0)
     obs, info = env.reset(seed=0)
     agent.begin_episode(obs, info)
     t0 = 0.0

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from nsrl.agents import EnvSpec, SACConfig, make_agent
+from nsrl.agents import EnvSpec, OracleAgent, SACAgent, SACConfig
 from nsrl.agents.buffers import Batch, ReplayBuffer
 from nsrl.agents.networks import TanhGaussianActor, TwinQ
 from nsrl.agents.sac import SACLearner
@@ -123,8 +123,8 @@ def test_oracle_sees_scaled_hidden_and_sac_does_not():
     env = make_env("Pendulum-v1", hidden=["m=0.5:2.0"], task=[2.0])
     spec = EnvSpec.from_env(env)
     obs, info = env.reset(seed=0)
-    sac = make_agent("sac", spec, SACConfig(hidden_sizes=[8]), 0)
-    oracle = make_agent("oracle", spec, SACConfig(hidden_sizes=[8]), 0)
+    sac = SACAgent(spec, SACConfig(hidden_sizes=[8]), 0)
+    oracle = OracleAgent(spec, SACConfig(hidden_sizes=[8]), 0)
     sac.begin_episode(obs, info)
     oracle.begin_episode(obs, info)
     assert sac._aug.shape == (3,) and oracle._aug.shape == (4,)
@@ -137,7 +137,7 @@ def test_sac_learns_pendulum():
     torch.manual_seed(0)
     torch.set_num_threads(2)
     env = make_env("Pendulum-v1", hidden=["m=1.0:1.0001"], dynamics=0.0)
-    agent = make_agent("sac", EnvSpec.from_env(env), SACConfig(), 0)
+    agent = SACAgent(EnvSpec.from_env(env), SACConfig(), 0)
     obs, info = env.reset(seed=0)
     agent.begin_episode(obs, info)
     returns, ret = [], 0.0

@@ -11,6 +11,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -160,16 +161,37 @@ class Agent(ABC):
     @abstractmethod
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
+    def save_artifacts(self, run_dir: Path) -> None:
+        """Write files a run folder should hold besides checkpoints (e.g. a fitted TDE)."""
+        del run_dir
 
-AgentFactory = Callable[[EnvSpec, Any, int], Agent]
+
+@dataclass(frozen=True)
+class AgentBuild:
+    """Everything an agent factory may need.
+
+    ``config`` is the run's full config (``RunConfig``: each agent reads its own sections),
+    ``make_env`` makes a fresh env of the run's kind (e.g. for TDE's fixed-task data collection),
+    ``run_dir`` is the run folder when there is one (artifacts such as a fitted TDE live there).
+    """
+
+    spec: EnvSpec
+    config: Any
+    seed: int
+    make_env: Callable[[], gym.Env] | None = None
+    run_dir: Path | None = None
+
+
+AgentFactory = Callable[[AgentBuild], Agent]
 AGENTS: dict[str, AgentFactory] = {}
 
 
 def register_agent(name: str, factory: AgentFactory) -> None:
+    """Make ``--agent NAME`` build an agent with ``factory(AgentBuild)``; the runner needs no change."""
     AGENTS[name] = factory
 
 
-def make_agent(name: str, spec: EnvSpec, config: Any, seed: int) -> Agent:
+def make_agent(name: str, build: AgentBuild) -> Agent:
     if name not in AGENTS:
         raise UsageError(f"unknown agent {name!r}; choose from {', '.join(sorted(AGENTS))}")
-    return AGENTS[name](spec, config, seed)
+    return AGENTS[name](build)

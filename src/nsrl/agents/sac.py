@@ -277,5 +277,5 @@ class OracleAgent(SACAgent):
         super().__init__(spec, cfg, seed, context=OracleContext(spec))
 
 
-register_agent("sac", lambda spec, cfg, seed: SACAgent(spec, cfg, seed))
-register_agent("oracle", lambda spec, cfg, seed: OracleAgent(spec, cfg, seed))
+register_agent("sac", lambda b: SACAgent(b.spec, b.config.sac, b.seed))
+register_agent("oracle", lambda b: OracleAgent(b.spec, b.config.sac, b.seed))

@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from nsrl.agents import Agent, EnvSpec, make_agent
+from nsrl.agents import Agent, AgentBuild, EnvSpec, make_agent
 from nsrl.envs.registration import make_env
 from nsrl.errors import UsageError
 from nsrl.experiments.checkpoint import env_state, load_env_state, load_latest, save_checkpoint
@@ -50,10 +50,6 @@ def env_factory(cfg: RunConfig) -> EnvFactory:
         )
 
     return make
-
-
-def agent_config(cfg: RunConfig) -> Any:
-    return cfg.sac
 
 
 def validate(cfg: RunConfig) -> None:
@@ -98,14 +94,18 @@ class Loop:
 class Run:
     """A training run in folder ``out``; :meth:`train` runs it to ``cfg.train.steps``."""
 
-    def __init__(self, cfg: RunConfig, out: Path, make: EnvFactory | None = None) -> None:
+    def __init__(
+        self, cfg: RunConfig, out: Path, make: EnvFactory | None = None, resuming: bool = False
+    ) -> None:
         validate(cfg)
         self.cfg, self.out = cfg, out
         self.make = make or env_factory(cfg)
         self.env = self.make()
         self.spec = EnvSpec.from_env(self.env)
         torch.manual_seed(cfg.train.seed)  # network initialisation
-        self.agent: Agent = make_agent(cfg.agent, self.spec, agent_config(cfg), cfg.train.seed)
+        # A resumed agent finds its artifacts (e.g. a fitted TDE) in the run folder.
+        build = AgentBuild(self.spec, cfg, cfg.train.seed, self.make, out if resuming else None)
+        self.agent: Agent = make_agent(cfg.agent, build)
         self.eval_env: gym.Env | None = None
         self.loop = Loop(
             next_checkpoint=cfg.train.checkpoint_every, next_eval=cfg.train.eval_every or -1
@@ -241,6 +241,7 @@ def start(cfg: RunConfig, out: Path, force: bool = False, make: EnvFactory | Non
                 p.unlink()
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.toml").write_text(dump_config(cfg))
+    run.agent.save_artifacts(out)
     return run.train()
 
 
@@ -259,7 +260,7 @@ def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) 
         if steps < cfg.train.steps:
             raise UsageError(f"--steps {steps} is below the run's {cfg.train.steps}; it can only grow")
         cfg.train.steps = steps
-    run = Run(cfg, out, make)
+    run = Run(cfg, out, make, resuming=True)
     state = load_latest(out / "checkpoints")
     if state is not None and state["loop"]["step"] >= cfg.train.steps:
         return out  # nothing left to do
@@ -275,7 +276,7 @@ def load_trained(out: Path, make: EnvFactory | None = None) -> tuple[Run, dict[s
     if not (out / "config.toml").is_file():
         raise UsageError(f"{out} holds no run (no config.toml)")
     cfg = load_config(out / "config.toml")
-    run = Run(cfg, out, make)
+    run = Run(cfg, out, make, resuming=True)
     state = load_latest(out / "checkpoints")
     if state is None:
         raise UsageError(f"{out} has no checkpoint yet")
