@@ -157,6 +157,8 @@ class Run:
                         loop.step // cfg.train.checkpoint_every + 1
                     ) * cfg.train.checkpoint_every
                     self._checkpoint(ckpt_dir, metrics.rows, finished=False)
+                if loop.step >= cfg.train.steps:
+                    break  # no reset: the final checkpoint then also falls on an episode end
                 obs, info = self.env.reset()
                 self.agent.begin_episode(obs, info)
             loop.wall = time.perf_counter() - t_start
