@@ -127,12 +127,13 @@ def main() -> None:
             rows.append({"env": env_id, "setup": label, "threads": threads, "cores": cores,
                          "steps_per_s": round(med, 1), "runs": " ".join(f"{r:.1f}" for r in runs)})
         for cores in sorted(set(args.cores)):
+            # Each library's best setup that uses at most this many cores.
             best = {lib: max(statistics.median(r) for x, r in results.items()
-                             if x[1] == lib and x[4] == cores) for lib in ("nsrl", "sb3")}
+                             if x[1] == lib and x[4] <= cores) for lib in ("nsrl", "sb3")}
             ratio = best["nsrl"] / best["sb3"]
-            print(f"{env_id:16} best on {cores} core(s): nsrl {best['nsrl']:.1f} / sb3 {best['sb3']:.1f}"
-                  f" = {ratio:.2f}x")
-            rows.append({"env": env_id, "setup": f"ratio best-of {cores} core(s)", "threads": "",
+            print(f"{env_id:16} best within {cores} core(s): nsrl {best['nsrl']:.1f} / "
+                  f"sb3 {best['sb3']:.1f} = {ratio:.2f}x")
+            rows.append({"env": env_id, "setup": f"ratio, best within {cores} core(s)", "threads": "",
                          "cores": cores, "steps_per_s": round(ratio, 2), "runs": ""})
     args.csv.parent.mkdir(parents=True, exist_ok=True)
     with open(args.csv, "w", newline="") as f:
