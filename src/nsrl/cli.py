@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train", help="train one run (or --resume one)")
     t.add_argument("--env", help="nsrl env id (see `nsrl envs`) or any gymnasium id")
-    t.add_argument("--agent", help="sac | oracle")
+    t.add_argument("--agent", help="sac | oracle | tde-ogd | tde | te-ogd")
     t.add_argument("--steps", type=int, help="env steps of training (with --resume: a new, higher target)")
     t.add_argument("--seed", type=int)
     t.add_argument("--out", type=Path, help="run folder to create")
@@ -74,6 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int)
 
     sub.add_parser("envs", help="list nsrl envs and their hidden parameters")
+
+    from nsrl.tde.cli import add_tde_commands
+
+    add_tde_commands(sub)
 
     pl = sub.add_parser("plot", help="learning curves of runs")
     pl.add_argument("runs", type=Path, nargs="+")
@@ -171,7 +175,13 @@ def cmd_plot(a: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs, "plot": cmd_plot}
+def cmd_tde(a: argparse.Namespace) -> int:
+    from nsrl.tde.cli import run_tde_command
+
+    return run_tde_command(a)
+
+
+COMMANDS = {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs, "plot": cmd_plot, "tde": cmd_tde}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -17,6 +17,7 @@ from typing import Any
 import tomli_w
 
 from nsrl.agents.sac import SACConfig
+from nsrl.agents.tde_ogd import OGDConfig, TDEAgentConfig  # also registers tde-ogd, tde, te-ogd
 from nsrl.errors import UsageError
 
 
@@ -71,6 +72,10 @@ class RunConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     sac: SACConfig = field(default_factory=SACConfig)
+    tde: TDEAgentConfig = field(default_factory=TDEAgentConfig)
+    """The TDE of ``tde-ogd``, ``tde``, ``te-ogd`` (ignored by other agents)."""
+    ogd: OGDConfig = field(default_factory=OGDConfig)
+    """Sliding-window OGD of ``tde-ogd``, ``te-ogd`` (ignored by other agents)."""
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

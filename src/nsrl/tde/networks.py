@@ -31,27 +31,45 @@ def tau_dim(obs_dim: int, act_dim: int) -> int:
 
 
 class Normalizer(nn.Module):
-    """Per-dimension ``(tau - mean) / std`` with the statistics stored as buffers (saved with the model)."""
+    """Raw ``tau = (s, a, r, s')`` -> per-dimension standardised ``(s, a, r, s' - s)``.
 
-    def __init__(self, dim: int) -> None:
+    With ``delta_obs = obs_dim`` (the default in :class:`TDEModel`) the last ``obs_dim`` entries
+    are replaced by the change ``s' - s`` before standardising: a fixed invertible linear map of
+    ``tau``, so nothing is lost, but one step's change -- which is where a hidden parameter shows
+    (a current moves the agent by a few cm per step in a 20 m arena) -- is no longer a tiny
+    fraction of ``s'``'s spread. ``delta_obs = 0`` standardises ``tau`` as it is. The statistics
+    are buffers, saved with the model.
+    """
+
+    def __init__(self, dim: int, delta_obs: int = 0) -> None:
         super().__init__()
+        if not 0 <= 2 * delta_obs < dim:
+            raise ValueError(f"delta_obs={delta_obs} does not fit transitions of size {dim}")
+        self.delta_obs = delta_obs
         self.register_buffer("mean_T", torch.zeros(dim))
         self.register_buffer("std_T", torch.ones(dim))
 
+    def _delta(self, tau_BT: torch.Tensor, sign: float) -> torch.Tensor:
+        if not self.delta_obs:
+            return tau_BT
+        k = self.delta_obs
+        return torch.cat([tau_BT[..., :-k], tau_BT[..., -k:] + sign * tau_BT[..., :k]], dim=-1)
+
     @torch.no_grad()
     def fit(self, tau_NT: np.ndarray | torch.Tensor) -> Normalizer:
-        """Set the statistics from all collected transitions (shape ``(N, T)``); returns self."""
-        x = torch.as_tensor(np.asarray(tau_NT), dtype=torch.float64)
+        """Set the statistics from all collected raw transitions (shape ``(N, T)``); returns self."""
+        x = self._delta(torch.as_tensor(np.asarray(tau_NT), dtype=torch.float64), -1.0)
         std = x.std(dim=0, unbiased=False)
         self.mean_T.copy_(x.mean(dim=0))
         self.std_T.copy_(torch.where(std < STD_FLOOR, torch.ones_like(std), std))
         return self
 
     def forward(self, tau_BT: torch.Tensor) -> torch.Tensor:
-        return (tau_BT - self.mean_T) / self.std_T
+        return (self._delta(tau_BT, -1.0) - self.mean_T) / self.std_T
 
     def inverse(self, x_BT: torch.Tensor) -> torch.Tensor:
-        return x_BT * self.std_T + self.mean_T
+        """Normalised -> raw ``(s, a, r, s')``."""
+        return self._delta(x_BT * self.std_T + self.mean_T, 1.0)
 
 
 class Generator(nn.Module):
@@ -95,14 +113,25 @@ class Discriminator(nn.Module):
 
 
 class Encoder(nn.Module):
-    """``enc(tau) -> (u, v)``: time-invariant ``u_BU`` and time-variant ``v_BV`` (unbounded, linear heads)."""
+    """``enc(tau) -> (u, v)``: time-invariant ``u_BU`` and time-variant ``v_BV`` (unbounded, linear heads).
 
-    def __init__(self, dim: int, u_dim: int, v_dim: int, hidden: Sequence[int]) -> None:
+    ``split=True`` gives ``u`` and ``v`` separate MLP trunks, so eq. 8's pull towards features
+    shared by paired transitions acts on ``u``'s trunk alone (see ``TDEConfig.split_encoder``);
+    ``split=False`` is one trunk with both heads.
+    """
+
+    def __init__(self, dim: int, u_dim: int, v_dim: int, hidden: Sequence[int], split: bool = True) -> None:
         super().__init__()
-        self.u_dim, self.v_dim = u_dim, v_dim
-        self.net = mlp(dim, u_dim + v_dim, hidden)
+        self.u_dim, self.v_dim, self.split = u_dim, v_dim, split
+        if split:
+            self.net_u = mlp(dim, u_dim, hidden)
+            self.net_v = mlp(dim, v_dim, hidden)
+        else:
+            self.net = mlp(dim, u_dim + v_dim, hidden)
 
     def forward(self, x_BT: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.split:
+            return self.net_u(x_BT), self.net_v(x_BT)
         out = self.net(x_BT)
         return out[:, : self.u_dim], out[:, self.u_dim :]
 
@@ -112,10 +141,15 @@ class Decoder(nn.Module):
 
     def __init__(self, dim: int, u_dim: int, v_dim: int, hidden: Sequence[int]) -> None:
         super().__init__()
+        self.u_dim, self.v_dim = u_dim, v_dim
         self.net = mlp(u_dim + v_dim, dim, hidden)
 
     def forward(self, u_BU: torch.Tensor, v_BV: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([u_BU, v_BV], dim=-1))
+
+    def invariant(self, u_BU: torch.Tensor) -> torch.Tensor:
+        """``dec(u, 0)``: the reconstruction from the time-invariant code alone (eq. 7)."""
+        return self(u_BU, u_BU.new_zeros(u_BU.shape[0], self.v_dim))
 
 
 class TDEModel(nn.Module):
@@ -129,6 +163,7 @@ class TDEModel(nn.Module):
         hidden: hidden layer sizes of the encoder and of the decoder.
         discrete: whether actions are indices to one-hot encode (``infer_v`` takes an int then).
         hidden_names: names of the hidden parameters of the env it was fitted on (informative).
+        delta_next: encode ``s' - s`` instead of ``s'`` (see :class:`Normalizer`).
     """
 
     def __init__(
@@ -140,6 +175,8 @@ class TDEModel(nn.Module):
         hidden: Sequence[int],
         discrete: bool = False,
         hidden_names: Sequence[str] = (),
+        delta_next: bool = True,
+        split_encoder: bool = True,
     ) -> None:
         super().__init__()
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
@@ -147,9 +184,11 @@ class TDEModel(nn.Module):
         self.hidden = tuple(int(h) for h in hidden)
         self.discrete = bool(discrete)
         self.hidden_names = tuple(hidden_names)
+        self.delta_next = bool(delta_next)
         dim = tau_dim(self.obs_dim, self.act_dim)
-        self.normalizer = Normalizer(dim)
-        self.encoder = Encoder(dim, self.u_dim, self.v_dim, self.hidden)
+        self.normalizer = Normalizer(dim, self.obs_dim if self.delta_next else 0)
+        self.split_encoder = bool(split_encoder)
+        self.encoder = Encoder(dim, self.u_dim, self.v_dim, self.hidden, self.split_encoder)
         self.decoder = Decoder(dim, self.u_dim, self.v_dim, self.hidden)
 
     @property
@@ -160,6 +199,7 @@ class TDEModel(nn.Module):
         return {
             "obs_dim": self.obs_dim, "act_dim": self.act_dim, "u_dim": self.u_dim, "v_dim": self.v_dim,
             "hidden": list(self.hidden), "discrete": self.discrete, "hidden_names": list(self.hidden_names),
+            "delta_next": self.delta_next, "split_encoder": self.split_encoder,
         }
 
     # -- inference ------------------------------------------------------------------------------
@@ -224,12 +264,14 @@ def load_with_extra(
         raise UsageError(f"no TDE model file {str(path)!r}")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # noqa: BLE001 -- any unreadable file is the user's error here
+    except Exception as e:  # any unreadable file is the user's error here
         raise UsageError(f"cannot read TDE model {str(path)!r}: {type(e).__name__}") from None
     if not isinstance(payload, dict) or payload.get("format") != FILE_FORMAT:
         raise UsageError(f"{str(path)!r} is not an nsrl TDE model file")
     if payload.get("version") != FILE_VERSION:
-        raise UsageError(f"{str(path)!r} has TDE file version {payload.get('version')}, expected {FILE_VERSION}")
+        raise UsageError(
+            f"{str(path)!r} has TDE file version {payload.get('version')}, expected {FILE_VERSION}"
+        )
     cfg = payload["config"]
     mismatch = (obs_dim is not None and obs_dim != cfg["obs_dim"]) or (
         act_dim is not None and act_dim != cfg["act_dim"]

@@ -1,0 +1,171 @@
+"""``nsrl tde fit`` and ``nsrl tde probe``: hooked into the main CLI with :func:`add_tde_commands`.
+
+Wiring (in ``nsrl.cli``)::
+
+    add_tde_commands(sub)            # sub = the top-level subparsers (parser_class raises UsageError)
+    COMMANDS["tde"] = run_tde_command
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from nsrl.errors import UsageError
+
+
+def _parse_value(text: str) -> Any:
+    """A TOML literal (number, bool, list, quoted string) or else the bare text."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _key_values(items: list[str] | None, flag: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for text in items or []:
+        key, sep, value = text.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"bad {flag} {text!r}: expected KEY=VALUE")
+        out[key.strip()] = _parse_value(value.strip())
+    return out
+
+
+def _add_env_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--env", required=True, help="nsrl env id (see `nsrl envs`) or any gymnasium id")
+    p.add_argument("--hidden", action="append", metavar="NAME=LOW:HIGH",
+                   help="a hidden parameter to vary (repeatable; an nsrl env's defaults if omitted)")
+    p.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE", help="base env keyword (repeatable)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's own choice)")
+
+
+def add_tde_commands(subparsers: Any) -> None:
+    """Add ``tde fit`` and ``tde probe`` to the top-level ``subparsers`` (an argparse action)."""
+    tde = subparsers.add_parser("tde", help="task decomposition embedding (paper, Algorithm 1)")
+    sub = tde.add_subparsers(dest="tde_command", required=True, parser_class=type(tde))
+
+    f = sub.add_parser("fit", help="fit TDE on fixed tasks of an env and write the model file")
+    _add_env_flags(f)
+    f.add_argument("--tasks", type=int, help="N fixed tasks (default 8)")
+    f.add_argument("--transitions", type=int, help="M random-policy transitions per task (default 2000)")
+    f.add_argument("--out", type=Path, required=True, help="model file to write (.pt)")
+    f.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    f.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="any TDEConfig field, e.g. u_dim=32 or ae_hidden=[128,128] (repeatable)")
+    f.add_argument("--report", type=Path, help="also write the fit report (losses per phase) as JSON")
+
+    p = sub.add_parser("probe", help="linear-probe R^2 of the hidden parameter from v (and u), fresh tasks")
+    p.add_argument("model", type=Path, help="a model file written by `nsrl tde fit`")
+    _add_env_flags(p)
+    p.add_argument("--tasks", type=int, default=20, help="fresh fixed tasks (half fit, half score)")
+    p.add_argument("--transitions", type=int, default=200, help="random-policy transitions per task")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def _make_env(a: argparse.Namespace) -> Any:
+    from nsrl.envs import make_env
+
+    return make_env(a.env, hidden=a.hidden or None, env_kwargs=_key_values(a.env_kwarg, "--env-kwarg"))
+
+
+def _set_threads(a: argparse.Namespace) -> None:
+    if a.threads is not None:
+        if a.threads < 1:
+            raise UsageError(f"--threads must be >= 1, got {a.threads}")
+        import torch
+
+        torch.set_num_threads(a.threads)
+
+
+def cmd_fit(a: argparse.Namespace) -> int:
+    from nsrl.tde.fit import config_from_dict, fit_tde
+
+    if a.out.exists() and not a.force:
+        raise UsageError(f"{str(a.out)!r} exists; pass --force to overwrite it")
+    if a.out.exists() and a.out.is_dir():
+        raise UsageError(f"--out {str(a.out)!r} is a folder, not a file")
+    values = _key_values(a.set, "--set")
+    for flag in ("tasks", "transitions"):
+        if getattr(a, flag) is not None:
+            values[flag] = getattr(a, flag)
+    cfg = config_from_dict(values)
+    _set_threads(a)
+    env = _make_env(a)
+    t0 = time.perf_counter()
+    model, report = fit_tde(env, cfg, seed=a.seed)
+    report["wall_s"] = time.perf_counter() - t0
+    model.save(a.out, extra={"fit_config": report["config"], "env": a.env, "hidden": a.hidden,
+                             "env_kwargs": _key_values(a.env_kwarg, "--env-kwarg"), "seed": a.seed,
+                             "env_steps": report["env_steps"]})
+    if a.report is not None:
+        a.report.parent.mkdir(parents=True, exist_ok=True)
+        a.report.write_text(json.dumps(report, indent=2))
+    _print_fit_summary(report, a.out)
+    return 0
+
+
+def _print_fit_summary(report: dict[str, Any], out: Path) -> None:
+    secs = report["seconds"]
+    print(f"tde fit: {report['env_steps']} env steps, {len(report['pairs'])} task pairs,"
+          f" {report['wall_s']:.1f}s (" + ", ".join(f"{k} {v:.1f}s" for k, v in secs.items()) + ")")
+    for phase in ("gan", "ae"):
+        final = {k.split("/", 1)[1]: v[-1] for k, v in report["losses"].items()
+                 if k.startswith(phase + "/") and v and not k.endswith("/pair")}
+        if final:
+            print(f"  final {phase} losses: " + ", ".join(f"{k} {v:.4f}" for k, v in final.items()))
+    print(f"wrote {out}")
+
+
+def cmd_probe(a: argparse.Namespace) -> int:
+    from nsrl.tde.data import space_dims
+    from nsrl.tde.networks import TDEModel
+    from nsrl.tde.probe import probe
+
+    _set_threads(a)
+    env = _make_env(a)
+    obs_dim, act_dim, _ = space_dims(env)
+    model = TDEModel.load(a.model, obs_dim=obs_dim, act_dim=act_dim)
+    result = probe(model, env, tasks=a.tasks, transitions=a.transitions, seed=a.seed)
+    if a.json:
+        print(json.dumps(result, indent=2))
+    else:
+        per = ", ".join(f"{k} {v:.3f}" for k, v in result["r2_v_per_dim"].items())
+        print(f"r2_v {result['r2_v']:.3f} ({per}); r2_u {result['r2_u']:.3f};"
+              f" r2_v_task_mean {result['r2_v_task_mean']:.3f}"
+              f" [{result['test_tasks']} test tasks x {result['transitions']} transitions]")
+    return 0
+
+
+TDE_COMMANDS = {"fit": cmd_fit, "probe": cmd_probe}
+
+
+def run_tde_command(args: argparse.Namespace) -> int:
+    """Run the ``tde`` subcommand parsed into ``args``; returns the exit status."""
+    return TDE_COMMANDS[args.tde_command](args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry (``python -m nsrl.tde.cli tde fit ...``) until the main CLI hooks this in."""
+
+    class _Parser(argparse.ArgumentParser):
+        def error(self, message: str) -> Any:
+            raise UsageError(message)
+
+    parser = _Parser(prog="nsrl")
+    add_tde_commands(parser.add_subparsers(dest="command", required=True, parser_class=_Parser))
+    try:
+        return run_tde_command(parser.parse_args(argv))
+    except UsageError as e:
+        print(f"nsrl: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

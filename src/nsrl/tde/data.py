@@ -1,0 +1,152 @@
+"""Algorithm 1's data: transitions of N fixed tasks under a uniform random policy.
+
+A transition is the vector ``tau = concat(s, a, r, s')`` (float32; observations flattened, a
+discrete action one-hot). Tasks are drawn uniformly over the hidden-parameter bounds by
+``env.sample_tasks`` and pinned with ``env.set_task``; within a task the env is reset whenever an
+episode ends, so one task's M transitions may span many episodes. The env steps taken are counted
+(``env_steps``) so that TDE's interaction cost can be reported next to the RL agent's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from nsrl.envs.nonstationary import NonStationary
+from nsrl.errors import UsageError
+
+EnvSource = gym.Env | Callable[[], gym.Env]
+
+
+@dataclass
+class TaskData:
+    """Per-task transition arrays and the true hidden values behind them.
+
+    Attributes:
+        tau_NMT: transitions, shape ``(tasks, transitions, tau_dim)``, float32.
+        tasks_NH: the fixed hidden value of each task, shape ``(tasks, hidden_dim)``.
+        hidden_names: names of the hidden parameters (columns of ``tasks_NH``).
+        obs_dim, act_dim: sizes of ``s`` and ``a`` inside ``tau``.
+        discrete: whether ``a`` is a one-hot discrete action.
+        env_steps: env steps taken to collect the data.
+    """
+
+    tau_NMT: np.ndarray
+    tasks_NH: np.ndarray
+    hidden_names: tuple[str, ...]
+    obs_dim: int
+    act_dim: int
+    discrete: bool
+    env_steps: int
+
+    @property
+    def n_tasks(self) -> int:
+        return self.tau_NMT.shape[0]
+
+
+def as_nonstationary(env: EnvSource) -> NonStationary:
+    """The env (or what the factory makes), or the nsrl :class:`NonStationary` it wraps.
+
+    Outer wrappers (e.g. those ``gym.make("nsrl/Nav2D-v0")`` adds) are skipped: TDE's data are
+    collected on the non-stationary env itself, whose tasks it pins.
+    """
+    made = env() if callable(env) and not isinstance(env, gym.Env) else env
+    while not isinstance(made, NonStationary) and isinstance(made, gym.Wrapper):
+        made = made.env
+    if not isinstance(made, NonStationary):
+        raise UsageError(
+            "TDE needs a non-stationary env with fixed tasks (nsrl.make_env(...) or NonStationary(...)),"
+            f" got {type(made).__name__}"
+        )
+    return made
+
+
+def space_dims(env: gym.Env) -> tuple[int, int, bool]:
+    """``(obs_dim, act_dim, discrete)`` of an env TDE can handle: Box observations, Box/Discrete actions."""
+    obs_space, act_space = env.observation_space, env.action_space
+    if not isinstance(obs_space, gym.spaces.Box):
+        raise UsageError(f"TDE needs a Box observation space, got {type(obs_space).__name__}")
+    obs_dim = int(np.prod(obs_space.shape))
+    if isinstance(act_space, gym.spaces.Box):
+        return obs_dim, int(np.prod(act_space.shape)), False
+    if isinstance(act_space, gym.spaces.Discrete):
+        return obs_dim, int(act_space.n), True
+    raise UsageError(f"TDE needs a Box or Discrete action space, got {type(act_space).__name__}")
+
+
+def _action_vector(a: Any, act_dim: int, discrete: bool) -> np.ndarray:
+    if discrete:
+        one_hot = np.zeros(act_dim, dtype=np.float32)
+        one_hot[int(a)] = 1.0
+        return one_hot
+    return np.asarray(a, dtype=np.float32).reshape(-1)
+
+
+def collect_task(
+    env: NonStationary, task_H: np.ndarray, transitions: int, seed: int, episode_steps: int | None = None
+) -> np.ndarray:
+    """``transitions`` random-policy transitions under the fixed task ``task_H``, shape ``(M, T)``.
+
+    ``episode_steps`` cuts episodes short (a reset after that many steps), see ``TDEConfig``.
+    """
+    obs_dim, act_dim, discrete = space_dims(env)
+    env.set_task(task_H)
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    out = np.empty((transitions, 2 * obs_dim + act_dim + 1), dtype=np.float32)
+    t = 0
+    for m in range(transitions):
+        a = env.action_space.sample()
+        obs2, r, terminated, truncated, _ = env.step(a)
+        out[m, :obs_dim] = np.asarray(obs, dtype=np.float32).reshape(-1)
+        out[m, obs_dim : obs_dim + act_dim] = _action_vector(a, act_dim, discrete)
+        out[m, obs_dim + act_dim] = float(r)
+        out[m, obs_dim + act_dim + 1 :] = np.asarray(obs2, dtype=np.float32).reshape(-1)
+        t += 1
+        cut = episode_steps is not None and t >= episode_steps
+        if terminated or truncated or cut:
+            obs, t = env.reset()[0], 0
+        else:
+            obs = obs2
+    return out
+
+
+def collect_task_data(
+    env: EnvSource,
+    n_tasks: int,
+    transitions: int,
+    seed: int,
+    tasks_NH: np.ndarray | None = None,
+    on_task: Callable[[int], None] | None = None,
+    episode_steps: int | None = None,
+) -> TaskData:
+    """Algorithm 1's first loop: ``n_tasks`` tasks (uniform over the bounds unless given), M transitions each.
+
+    ``on_task(i)`` is called after task ``i`` is collected (progress). The env is left with its
+    task pinned to the last one; call ``env.set_task(None)`` to free it.
+    """
+    ns = as_nonstationary(env)
+    if n_tasks < 2:
+        raise UsageError(f"TDE needs at least 2 tasks to pair, got {n_tasks}")
+    if transitions < 2:
+        raise UsageError(f"TDE needs at least 2 transitions per task, got {transitions}")
+    obs_dim, act_dim, discrete = space_dims(ns)
+    rng = np.random.default_rng([int(seed), 0x7DE])
+    if tasks_NH is None:
+        tasks_NH = ns.sample_tasks(n_tasks, rng)
+    seeds = rng.integers(0, 2**31 - 1, size=n_tasks)
+    tasks_NH = np.asarray(tasks_NH, dtype=np.float64).reshape(n_tasks, -1)
+    per_task = []
+    for i in range(n_tasks):
+        per_task.append(collect_task(ns, tasks_NH[i], transitions, int(seeds[i]), episode_steps))
+        if on_task is not None:
+            on_task(i)
+    tau_NMT = np.stack(per_task)
+    return TaskData(
+        tau_NMT=tau_NMT, tasks_NH=tasks_NH, hidden_names=ns.hidden_names,
+        obs_dim=obs_dim, act_dim=act_dim, discrete=discrete, env_steps=n_tasks * transitions,
+    )

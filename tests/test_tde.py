@@ -1,0 +1,421 @@
+"""TDE (Algorithm 1): losses (eq. 7-11) and where their gradients go, model files, online inference,
+fitting determinism, the CLI, and decomposition on a toy env where ``v`` is plainly identifiable."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+from contextlib import redirect_stdout
+from pathlib import Path
+from typing import Any, NoReturn
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from nsrl.envs import HiddenParam, NonStationary
+from nsrl.errors import UsageError
+from nsrl.tde import TDEConfig, TDEModel, collect_task_data, fit_tde, probe
+from nsrl.tde.cli import add_tde_commands, run_tde_command
+from nsrl.tde.fit import choose_pairs
+from nsrl.tde.losses import (
+    AEWeights,
+    ae_loss,
+    autoencoder_losses,
+    cycle_loss,
+    gan_d_loss,
+    gan_g_loss,
+    recon_loss,
+    rms_norm,
+    sim_loss,
+    sim_loss_decoded,
+    swap_loss,
+    variance_floor,
+)
+from nsrl.tde.networks import Decoder, Discriminator, Encoder, Generator, Normalizer
+from nsrl.tde.probe import ols_r2
+
+
+# -- a toy env: s' = s + a + v, with s drawn afresh each (one-step) episode ---------------------------
+class Drift(gym.Env):
+    """``s' = s + a + (vx, vy)``, reward ``-|s'|``; one-step episodes from ``s ~ U(-1, 1)^2``."""
+
+    def __init__(self) -> None:
+        self.observation_space = gym.spaces.Box(-10.0, 10.0, (2,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.vx, self.vy = 0.0, 0.0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        super().reset(seed=seed)
+        self.s = self.np_random.uniform(-1, 1, 2)
+        return self.s.astype(np.float32), {}
+
+    def step(self, a: Any) -> tuple[Any, float, bool, bool, dict]:
+        self.s = self.s + np.asarray(a, dtype=np.float64) + np.array([self.vx, self.vy])
+        return self.s.astype(np.float32), float(-np.linalg.norm(self.s)), False, True, {}
+
+
+def drift_env() -> NonStationary:
+    return NonStationary(Drift(), [HiddenParam("vx", -1, 1), HiddenParam("vy", -1, 1)], 0.0, 1.0)
+
+
+#: Small and short: the toy's decomposition in about 15 s on one thread.
+TOY = dict(tasks=6, transitions=400, gan_steps=400, ae_steps=1200, batch_size=64, gen_hidden=(64, 64),
+           disc_hidden=(64, 64), ae_hidden=(64, 64), u_dim=8)
+#: Tiny: for plumbing (files, determinism, CLI), not quality.
+TINY = dict(tasks=3, transitions=40, gan_steps=5, ae_steps=5, batch_size=16, gen_hidden=(8,),
+            disc_hidden=(8,), ae_hidden=(8,), u_dim=3, log_every=2)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> Any:
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _grads(module: nn.Module) -> list[torch.Tensor | None]:
+    return [p.grad for p in module.parameters()]
+
+
+def _reached(module: nn.Module) -> bool:
+    """Whether a backward pass put a non-zero gradient on some parameter of ``module``."""
+    return any(g is not None and bool(g.abs().sum() > 0) for g in _grads(module))
+
+
+class Shift(nn.Module):
+    """A 'generator' that adds a constant."""
+
+    def __init__(self, c: float) -> None:
+        super().__init__()
+        self.c = c
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.c
+
+
+class Const(nn.Module):
+    """A 'discriminator' with a constant score."""
+
+    def __init__(self, c: float) -> None:
+        super().__init__()
+        self.c = c
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.full((x.shape[0],), self.c)
+
+
+# -- loss values on hand-made cases -------------------------------------------------------------------
+def test_rms_norm_is_per_sample_l2_over_sqrt_dim() -> None:
+    x = torch.tensor([[3.0, 4.0], [0.0, 0.0]])
+    y = torch.zeros(2, 2)
+    # sample 0: ||(3, 4)|| / sqrt(2) = 5 / sqrt 2; sample 1: 0 (plus the sqrt's epsilon)
+    assert float(rms_norm(x, y)) == pytest.approx((5 / math.sqrt(2) + 1e-4) / 2, abs=1e-5)
+
+
+def test_cycle_loss_value() -> None:
+    x = torch.randn(5, 3)
+    assert float(cycle_loss(nn.Identity(), nn.Identity(), x, x)) == 0.0
+    # G_ji(G_ij(x)) = x + 2 - 0.5: |1.5| in each direction (eq. 10)
+    assert float(cycle_loss(Shift(2.0), Shift(-0.5), x, x)) == pytest.approx(3.0)
+
+
+def test_gan_losses_values() -> None:
+    x = torch.randn(4, 3)
+    c = 0.3
+    assert float(gan_d_loss(Const(c), x, x, "lsgan")) == pytest.approx(0.5 * ((c - 1) ** 2 + c**2))
+    assert float(gan_g_loss(Const(c), x, "lsgan")) == pytest.approx(0.5 * (c - 1) ** 2)
+    # eq. 11 at D = sigmoid(0) = 1/2: -log(1/2) - log(1 - 1/2)
+    assert float(gan_d_loss(Const(0.0), x, x, "bce")) == pytest.approx(2 * math.log(2))
+    assert float(gan_g_loss(Const(0.0), x, "bce")) == pytest.approx(math.log(2))
+    with pytest.raises(ValueError):
+        gan_d_loss(Const(0.0), x, x, "wgan")
+
+
+@torch.no_grad()
+def test_autoencoder_loss_values() -> None:
+    dec = Decoder(3, 2, 1, (4,))
+    for p in dec.parameters():
+        nn.init.zeros_(p)  # dec(...) = 0
+    x = torch.tensor([[1.0, 2.0, 2.0]])  # ||x|| = 3
+    u, v = torch.ones(1, 2), torch.ones(1, 1)
+    assert float(ae_loss(dec, u, v, x)) == pytest.approx(3 / math.sqrt(3), abs=1e-5)  # eq. 9
+    assert float(recon_loss(dec, u, x)) == pytest.approx(3 / math.sqrt(3), abs=1e-5)  # eq. 7
+    assert float(swap_loss(dec, u, v, x)) == pytest.approx(3 / math.sqrt(3), abs=1e-5)
+    u2 = torch.tensor([[1.0, 3.0]])
+    assert float(sim_loss(u, u2)) == pytest.approx(2 / math.sqrt(2), abs=1e-5)  # eq. 8
+    assert float(sim_loss_decoded(dec, u, u2)) == pytest.approx(0.0, abs=1e-3)
+
+
+def test_variance_floor_value() -> None:
+    u = torch.tensor([[0.0, 0.0], [2.0, 0.0]])  # batch stds: sqrt(2), 0
+    assert float(variance_floor(u, 1.0)) == pytest.approx((0.0 + 1.0) / 2)
+    assert float(variance_floor(u[:1], 1.0)) == 0.0
+
+
+# -- gradients reach only the intended networks --------------------------------------------------------
+def test_discriminator_loss_does_not_reach_generators() -> None:
+    g, d = Generator(6, 2, (8,)), Discriminator(6, (8,))
+    nn.init.normal_(g.net[-1].weight)  # leave the identity start, so G's output depends on its weights
+    x_i, x_j = torch.randn(8, 6), torch.randn(8, 6)
+    gan_d_loss(d, x_j, g(x_i)).backward()
+    assert _reached(d)
+    assert all(grad is None for grad in _grads(g))
+
+
+def test_generator_losses_reach_generators() -> None:
+    g_ij, g_ji, d = Generator(6, 2, (8,)), Generator(6, 2, (8,)), Discriminator(6, (8,))
+    for g in (g_ij, g_ji):
+        nn.init.normal_(g.net[-1].weight)  # off the identity, where eq. 10 is exactly 0 and flat
+    x_i, x_j = torch.randn(8, 6), torch.randn(8, 6)
+    (gan_g_loss(d, g_ij(x_i)) + cycle_loss(g_ij, g_ji, x_i, x_j)).backward()
+    assert _reached(g_ij)
+    assert _reached(g_ji)
+
+
+def test_sim_loss_reaches_encoder_only() -> None:
+    enc, dec = Encoder(6, 3, 2, (8,)), Decoder(6, 3, 2, (8,))
+    x, x2 = torch.randn(8, 6), torch.randn(8, 6)
+    sim_loss(enc(x)[0], enc(x2)[0]).backward()
+    assert _reached(enc.net_u)
+    assert not _reached(enc.net_v)  # eq. 8 is on u only
+    assert all(grad is None for grad in _grads(dec))
+
+
+def test_reconstruction_losses_reach_encoder_and_decoder() -> None:
+    enc, dec = Encoder(6, 3, 2, (8,)), Decoder(6, 3, 2, (8,))
+    x = torch.randn(8, 6)
+    u, v = enc(x)
+    recon_loss(dec, u, x).backward()  # eq. 7: u only
+    assert _reached(dec) and _reached(enc.net_u) and not _reached(enc.net_v)
+    enc.zero_grad()
+    dec.zero_grad()
+    u, v = enc(x)
+    ae_loss(dec, u, v, x).backward()  # eq. 9: both codes
+    assert _reached(dec) and _reached(enc.net_u) and _reached(enc.net_v)
+
+
+def test_autoencoder_losses_terms_and_weights() -> None:
+    torch.manual_seed(0)
+    enc, dec = Encoder(6, 3, 2, (8,)), Decoder(6, 3, 2, (8,))
+    x, xp, xs = torch.randn(8, 6), torch.randn(8, 6), torch.randn(8, 6)
+    w = AEWeights(w_ae=1.0, w_sim=2.0, w_recon=0.5, w_var=0.0, w_swap=3.0)
+    total, terms = autoencoder_losses(enc, dec, x, xp, w, xs)
+    assert set(terms) == {"ae", "recon", "sim", "swap"}
+    expected = terms["ae"] + 2 * terms["sim"] + 0.5 * terms["recon"] + 3 * terms["swap"]
+    assert float(total.detach()) == pytest.approx(expected, rel=1e-5)
+
+
+# -- networks and the model file -------------------------------------------------------------------
+def test_normalizer_delta_and_inverse() -> None:
+    rng = np.random.default_rng(0)
+    tau = rng.normal(size=(100, 2 * 3 + 1 + 1)).astype(np.float32)  # obs 3, act 1
+    tau[:, 3] = 5.0  # a constant dimension: centred, not divided by ~0
+    norm = Normalizer(8, delta_obs=3).fit(tau)
+    x = norm(torch.from_numpy(tau))
+    delta = tau[:, 5:] - tau[:, :3]
+    np.testing.assert_allclose(x[:, 5:].numpy(), (delta - delta.mean(0)) / delta.std(0), atol=1e-4)
+    assert float(norm.std_T[3]) == 1.0 and torch.all(x[:, 3] == 0)
+    np.testing.assert_allclose(norm.inverse(x).numpy(), tau, atol=1e-5)
+
+
+def test_generator_starts_at_identity_and_keeps_state_action() -> None:
+    g = Generator(7, 3, (8,))
+    x = torch.randn(5, 7)
+    assert torch.equal(g(x), x)
+    nn.init.normal_(g.net[-1].weight)
+    assert torch.equal(g(x)[:, :3], x[:, :3])
+    assert not torch.equal(g(x)[:, 3:], x[:, 3:])
+
+
+def _model(obs_dim: int = 3, act_dim: int = 2, discrete: bool = False) -> TDEModel:
+    torch.manual_seed(0)
+    m = TDEModel(obs_dim, act_dim, u_dim=4, v_dim=2, hidden=(16,), discrete=discrete, hidden_names=("g",))
+    m.normalizer.fit(np.random.default_rng(0).normal(size=(50, m.tau_dim)))
+    return m.eval()
+
+
+def test_save_load_round_trip(tmp_path: Path) -> None:
+    m = _model()
+    path = m.save(tmp_path / "sub" / "tde.pt", extra={"note": 1})
+    assert not list(tmp_path.glob("**/*.tmp"))  # the temp file was renamed away
+    m2 = TDEModel.load(path, obs_dim=3, act_dim=2)
+    assert m2.config() == m.config()
+    tau = torch.randn(7, m.tau_dim)
+    for a, b in zip(m.encode(tau), m2.encode(tau), strict=True):
+        assert torch.equal(a, b)
+    torch.testing.assert_close(m2.normalizer.mean_T, m.normalizer.mean_T)
+
+
+def test_load_errors(tmp_path: Path) -> None:
+    path = _model().save(tmp_path / "tde.pt")
+    msg = r"fitted for obs_dim=3, act_dim=2; this env has obs_dim=4, act_dim=2$"
+    with pytest.raises(UsageError, match=msg):
+        TDEModel.load(path, obs_dim=4, act_dim=2)
+    with pytest.raises(UsageError, match="no TDE model file"):
+        TDEModel.load(tmp_path / "missing.pt")
+    (tmp_path / "junk.pt").write_text("not a model")
+    with pytest.raises(UsageError, match="cannot read"):
+        TDEModel.load(tmp_path / "junk.pt")
+    torch.save({"something": "else"}, tmp_path / "other.pt")
+    with pytest.raises(UsageError, match="not an nsrl TDE model"):
+        TDEModel.load(tmp_path / "other.pt")
+
+
+def test_infer_v_equals_batch_encode() -> None:
+    m = _model()
+    rng = np.random.default_rng(1)
+    s, a, s2 = rng.normal(size=(6, 3)), rng.normal(size=(6, 2)), rng.normal(size=(6, 3))
+    r = rng.normal(size=6)
+    tau = torch.from_numpy(np.concatenate([s, a, r[:, None], s2], axis=1).astype(np.float32))
+    _, v_batch = m.encode(tau)
+    for k in range(6):
+        v = m.infer_v(s[k], a[k], float(r[k]), s2[k])
+        assert v.shape == (2,) and v.dtype == np.float32
+        np.testing.assert_allclose(v, v_batch[k].detach().numpy(), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="do not match"):
+        m.infer_v(s[0][:2], a[0], 0.0, s2[0])
+
+
+def test_infer_v_one_hot_for_discrete_actions() -> None:
+    m = _model(obs_dim=2, act_dim=3, discrete=True)
+    np.testing.assert_array_equal(m.transition([1, 2], 2, 0.5, [3, 4]), [1, 2, 0, 0, 1, 0.5, 3, 4])
+
+
+# -- data, pairing, config ----------------------------------------------------------------------------
+def test_collect_task_data_shapes_and_fixed_tasks() -> None:
+    data = collect_task_data(drift_env(), 3, 20, seed=0)
+    assert data.tau_NMT.shape == (3, 20, 7) and data.tau_NMT.dtype == np.float32
+    assert data.env_steps == 60 and data.hidden_names == ("vx", "vy")
+    s, a, s2 = data.tau_NMT[..., :2], data.tau_NMT[..., 2:4], data.tau_NMT[..., 5:]
+    # each task's transitions follow its own fixed v exactly
+    np.testing.assert_allclose(s2 - s - a, np.broadcast_to(data.tasks_NH[:, None], s.shape), atol=1e-5)
+    again = collect_task_data(drift_env(), 3, 20, seed=0)
+    np.testing.assert_array_equal(again.tau_NMT, data.tau_NMT)
+
+
+def test_collect_through_outer_wrappers() -> None:
+    data = collect_task_data(gym.make("nsrl/Nav2D-v0"), 2, 5, seed=0)
+    assert data.tau_NMT.shape == (2, 5, 2 * 42 + 2 + 1) and data.hidden_names == ("current_x", "current_y")
+
+
+def test_ring_pairs_connect_all_tasks() -> None:
+    pairs = choose_pairs(6, TDEConfig(tasks=6), np.random.default_rng(0))
+    assert len(pairs) == 6
+    degree = np.zeros(6, int)
+    for i, j in pairs:
+        degree[i] += 1
+        degree[j] += 1
+    assert np.all(degree == 2)  # a single cycle through every task
+    assert choose_pairs(2, TDEConfig(tasks=2), np.random.default_rng(0)) in ([(0, 1)], [(1, 0)])
+    assert len(choose_pairs(6, TDEConfig(tasks=6, pairing="random", pairs=9), np.random.default_rng(0))) == 9
+
+
+@pytest.mark.parametrize(
+    "bad", [dict(tasks=1), dict(gan_loss="wgan"), dict(sim_on="v"), dict(u_dim=0), dict(w_sim=-1.0),
+            dict(ae_hidden=()), dict(pairs=7, tasks=6), dict(gan_beta1=1.0)],
+)
+def test_config_rejects_bad_values(bad: dict[str, Any]) -> None:
+    with pytest.raises(UsageError):
+        TDEConfig(**bad)
+
+
+def test_ols_r2() -> None:
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(200, 2))
+    y = np.stack([3 * x[:, 0] - x[:, 1] + 2, rng.normal(size=200)], axis=1)
+    r2 = ols_r2(x[:100], y[:100], x[100:], y[100:])
+    assert r2[0] == pytest.approx(1.0) and r2[1] < 0.1
+
+
+# -- fitting ------------------------------------------------------------------------------------------
+def test_fit_is_deterministic_and_reports_losses() -> None:
+    m1, rep1 = fit_tde(drift_env, TDEConfig(**TINY), seed=3, progress=False)
+    m2, rep2 = fit_tde(drift_env(), TDEConfig(**TINY), seed=3, progress=False)
+    for (k, a), b in zip(m1.state_dict().items(), m2.state_dict().values(), strict=True):
+        assert torch.equal(a, b), k
+    assert rep1["losses"] == rep2["losses"]
+    assert {"gan/g_adv", "gan/cycle", "gan/d", "gan/pair", "ae/ae", "ae/recon", "ae/sim", "ae/total"} <= set(
+        rep1["losses"]
+    )
+    assert rep1["env_steps"] == 3 * 40 and len(rep1["pairs"]) == 3
+    assert len(rep1["losses"]["ae/ae"]) == 3  # windows of 2 steps over 5 steps, the last one partial
+    assert len(rep1["losses"]["gan/pair"]) == 3 * 3
+    m3, _ = fit_tde(drift_env, TDEConfig(**TINY), seed=4, progress=False)
+    assert not torch.equal(m3.normalizer.mean_T, m1.normalizer.mean_T)
+
+
+def test_fit_without_cyclegan_is_the_te_ablation() -> None:
+    _, rep = fit_tde(drift_env, TDEConfig(**TINY, cyclegan=False), seed=0, progress=False)
+    assert rep["pairs"] == [] and not any(k.startswith("gan/") for k in rep["losses"])
+    assert "ae/sim" not in rep["losses"] and "ae/swap" in rep["losses"]
+
+
+def test_fit_rejects_a_stationary_env() -> None:
+    with pytest.raises(UsageError, match="non-stationary"):
+        fit_tde(Drift(), TDEConfig(**TINY), progress=False)
+
+
+def test_toy_decomposition_identifies_v() -> None:
+    """On s' = s + a + v, v (not u) must carry the task: linear-probe R^2 on unseen tasks."""
+    model, report = fit_tde(drift_env, TDEConfig(**TOY), seed=0, progress=False)
+    result = probe(model, drift_env(), tasks=12, transitions=100, seed=1)
+    assert result["r2_v"] > 0.9, result
+    assert result["r2_u"] < 0.5, result
+    assert report["losses"]["ae/sim"][-1] < report["losses"]["ae/sim"][0]
+
+
+# -- CLI ------------------------------------------------------------------------------------------
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def _cli(*argv: str) -> tuple[int, str]:
+    parser = _Parser(prog="nsrl")
+    add_tde_commands(parser.add_subparsers(dest="command", required=True, parser_class=_Parser))
+    out = io.StringIO()
+    with redirect_stdout(out):
+        rc = run_tde_command(parser.parse_args(list(argv)))
+    return rc, out.getvalue()
+
+
+def _tiny_sets() -> list[str]:
+    sets = []
+    for k, v in TINY.items():
+        if k not in ("tasks", "transitions"):
+            sets += ["--set", f"{k}={list(v) if isinstance(v, tuple) else v}"]
+    return sets
+
+
+def test_cli_fit_probe_and_overwrite(tmp_path: Path) -> None:
+    out = tmp_path / "pend.pt"
+    env = ["--env", "Pendulum-v1", "--hidden", "g=5:15"]
+    rc, text = _cli("tde", "fit", *env, "--tasks", "4", "--transitions", "30", "--seed", "0",
+                    "--out", str(out), *_tiny_sets(), "--report", str(tmp_path / "rep.json"))
+    assert rc == 0 and out.is_file() and "wrote" in text and "final ae losses" in text
+    assert json.loads((tmp_path / "rep.json").read_text())["env_steps"] == 120
+    with pytest.raises(UsageError, match="--force"):
+        _cli("tde", "fit", *env, "--tasks", "4", "--seed", "0", "--out", str(out))
+    rc, text = _cli("tde", "probe", str(out), *env, "--seed", "1", "--tasks", "4", "--transitions", "10",
+                    "--json")
+    result = json.loads(text)
+    assert rc == 0 and set(result["r2_v_per_dim"]) == {"g"} and result["test_tasks"] == 2
+    with pytest.raises(UsageError, match="fitted for obs_dim=3"):
+        _cli("tde", "probe", str(out), "--env", "nsrl/Nav2D-v0", "--seed", "1")
+
+
+def test_cli_user_errors(tmp_path: Path) -> None:
+    with pytest.raises(UsageError, match="unknown TDE config key"):
+        _cli("tde", "fit", "--env", "Pendulum-v1", "--hidden", "g=5:15", "--out", str(tmp_path / "x.pt"),
+             "--set", "nope=1")
+    with pytest.raises(UsageError):
+        _cli("tde", "fit", "--env", "Pendulum-v1", "--out", str(tmp_path / "x.pt"))  # no --hidden
+    with pytest.raises(UsageError):
+        _cli("tde", "probe", "--env", "Pendulum-v1")  # no model file argument
+    assert not (tmp_path / "x.pt").exists()

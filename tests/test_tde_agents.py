@@ -1,0 +1,54 @@
+"""The paper's agents end to end: tde-ogd, tde, te-ogd train, checkpoint (TDE + OGD windows), resume."""
+
+import csv
+import json
+
+import pytest
+from conftest import PENDULUM, nsrl
+
+TINY_TDE = ["--set", "tde.fit.tasks=2", "--set", "tde.fit.transitions=150", "--set", "tde.fit.gan_steps=10",
+            "--set", "tde.fit.ae_steps=20", "--set", "tde.fit.batch_size=32",
+            "--set", "tde.fit.ae_hidden=[16]", "--set", "tde.fit.gen_hidden=[16]",
+            "--set", "tde.fit.disc_hidden=[16]", "--set", "tde.fit.u_dim=4"]
+FAST = ["--set", "sac.hidden_sizes=[16, 16]", "--set", "sac.batch_size=16",
+        "--set", "sac.learning_starts=100", "--threads", "1", "--set", "ogd.window=3"]
+
+
+def table(run):
+    with open(run / "metrics.csv", newline="") as f:
+        return [(r["step"], r["episode"], r["return"], r["length"]) for r in csv.DictReader(f)]
+
+
+@pytest.mark.parametrize("agent", ["tde-ogd", "tde", "te-ogd"])
+def test_agent_trains_and_saves_its_tde(tmp_path, agent):
+    out = tmp_path / agent
+    nsrl("train", *PENDULUM, "--agent", agent, "--steps", 400, "--out", out, *TINY_TDE, *FAST)
+    assert len(table(out)) == 2
+    assert (out / "tde.pt").is_file()
+    report = json.loads((out / "tde_report.json").read_text())
+    assert report["env_steps"] == 300  # 2 tasks x 150 transitions, apart from the 400 RL steps
+    summary = json.loads(nsrl("eval", out, "--episodes", 1).stdout)
+    assert summary["agent"] == agent
+
+
+def test_tde_ogd_resume_continues_exactly(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    args = [*PENDULUM, "--agent", "tde-ogd", "--seed", 3, *TINY_TDE, *FAST, "--checkpoint-every", 200]
+    nsrl("train", *args, "--steps", 800, "--out", a)
+    nsrl("train", *args, "--steps", 400, "--out", b)
+    nsrl("train", "--resume", b, "--steps", 800)  # extends from the step-400 checkpoint
+    # the extension starts a fresh episode at step 400 exactly as the long run does (episodes are
+    # 200 steps and the 400-step checkpoint falls on an episode end), so the tables agree
+    assert table(b) == table(a)
+
+
+def test_reusing_a_fitted_tde_file_and_shape_mismatch(tmp_path):
+    out = tmp_path / "first"
+    nsrl("train", *PENDULUM, "--agent", "tde", "--steps", 200, "--out", out, *TINY_TDE, *FAST)
+    again = tmp_path / "again"
+    nsrl("train", *PENDULUM, "--agent", "tde", "--steps", 200, "--out", again, *FAST,
+         "--set", f"tde.file='{out / 'tde.pt'}'")
+    assert json.loads((again / "tde_report.json").read_text())["source"].endswith("tde.pt")
+    p = nsrl("train", "--env", "nsrl/Nav2D-v0", "--agent", "tde", "--steps", 200,
+             "--out", tmp_path / "bad", "--set", f"tde.file='{out / 'tde.pt'}'", check=False)
+    assert p.returncode == 2 and "obs" in p.stderr and not (tmp_path / "bad").exists()
