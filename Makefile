@@ -27,6 +27,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/throughput.py
+	$(BIN)/python benchmarks/agent_cost.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
