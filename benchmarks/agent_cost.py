@@ -11,9 +11,9 @@ through the sliding-window OGD, after learning starts.
 from __future__ import annotations
 
 import argparse
-import time
 
 import torch
+from common import timed_steps
 
 from nsrl.agents import AgentBuild, EnvSpec, make_agent
 from nsrl.experiments.config import RunConfig
@@ -31,20 +31,7 @@ def seconds_per_step(agent_name: str, env_id: str, steps: int, threads: int) -> 
     make = env_factory(cfg)
     env = make()
     agent = make_agent(agent_name, AgentBuild(EnvSpec.from_env(env), cfg, 0, make))
-    obs, info = env.reset(seed=0)
-    agent.begin_episode(obs, info)
-    t0 = 0.0
-    for t in range(cfg.sac.learning_starts + steps):
-        if t == cfg.sac.learning_starts:
-            t0 = time.perf_counter()
-        action = agent.act()
-        obs, reward, terminated, truncated, info = env.step(action)
-        agent.observe(action, float(reward), obs, terminated, truncated, info)
-        agent.update()
-        if terminated or truncated:
-            obs, info = env.reset()
-            agent.begin_episode(obs, info)
-    return (time.perf_counter() - t0) / steps
+    return timed_steps(agent, env, cfg.sac.learning_starts, steps) / steps
 
 
 def main() -> None:

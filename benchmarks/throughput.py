@@ -23,6 +23,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
+from common import timed_steps
 
 import nsrl
 from nsrl.agents import EnvSpec, SACAgent, SACConfig
@@ -46,20 +47,7 @@ def nsrl_sps(env_id: str, steps: int, threads: int, precision: str, parallel: bo
     env = make(env_id)
     cfg = SACConfig(learning_starts=LEARNING_STARTS, parallel_update=parallel)
     agent = SACAgent(EnvSpec.from_env(env), cfg, 0)
-    obs, info = env.reset(seed=0)
-    agent.begin_episode(obs, info)
-    t0 = 0.0
-    for t in range(LEARNING_STARTS + steps):
-        if t == LEARNING_STARTS:
-            t0 = time.perf_counter()
-        action = agent.act()
-        obs, reward, terminated, truncated, info = env.step(action)
-        agent.observe(action, float(reward), obs, terminated, truncated, info)
-        agent.update()
-        if terminated or truncated:
-            obs, info = env.reset()
-            agent.begin_episode(obs, info)
-    return steps / (time.perf_counter() - t0)
+    return steps / timed_steps(agent, env, LEARNING_STARTS, steps)
 
 
 def sb3_sps(env_id: str, steps: int, threads: int) -> float:
