@@ -60,8 +60,8 @@ class FlatParams:
 class FlatAdam(torch.optim.Optimizer):
     """``torch.optim.Adam`` (fused kernel) stepping ONE flat tensor instead of one per parameter.
 
-    Same math as ``torch.optim.Adam``; on the twin 256x256 critic a step measured ~0.12 ms here
-    against ~0.43 ms for Adam's own fused kernel over the separate tensors.
+    Same math as ``torch.optim.Adam``, with one fused kernel over one tensor instead of a pass over
+    each parameter tensor (``benchmarks/update_variants.py`` compares the two inside SAC updates).
     """
 
     def __init__(
