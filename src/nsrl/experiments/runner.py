@@ -102,6 +102,7 @@ class Run:
         self.make = make or env_factory(cfg)
         self.env = self.make()
         self.spec = EnvSpec.from_env(self.env)
+        configure_torch(cfg)  # before the agent: a TDE agent fits its TDE while being built
         torch.manual_seed(cfg.train.seed)  # network initialisation
         # A resumed agent finds its artifacts (e.g. a fitted TDE) in the run folder.
         build = AgentBuild(self.spec, cfg, cfg.train.seed, self.make, out if resuming else None)
