@@ -1,9 +1,8 @@
 """Parameters and gradients as views of ONE flat tensor, and an Adam that steps it as one.
 
-Why: for the small MLPs of RL on a CPU, per-op overhead rivals arithmetic, and an optimizer
-touches every parameter tensor separately. With a flat buffer a step is one kernel over one
-tensor. The flat gradient is also exactly what gradient projections (the paper's OGD, eq. 13)
-work on.
+Why: the flat gradient is exactly what gradient projections (the paper's OGD, eq. 13) work on,
+and an optimizer step is one kernel over one tensor. (Inside whole SAC updates the step itself is
+not measurably faster than ``torch.optim.Adam(fused=True)``; see ``benchmarks/update_variants.py``.)
 """
 
 from __future__ import annotations
