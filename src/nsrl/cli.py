@@ -65,6 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--eval-every", type=int)
     t.add_argument("--eval-episodes", type=int)
     t.add_argument("--threads", type=int)
+    t.add_argument("--tde", type=Path, metavar="FILE",
+                   help="reuse a TDE fitted by `nsrl tde fit` (agents tde-ogd, tde, te-ogd)")
     t.add_argument("--force", action="store_true", help="overwrite a run already in --out")
     t.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR")
 
@@ -106,6 +108,7 @@ def _train_config(a: argparse.Namespace) -> Any:
         ("train", "eval_every"): a.eval_every,
         ("train", "eval_episodes"): a.eval_episodes,
         ("train", "threads"): a.threads,
+        ("tde", "file"): str(a.tde) if a.tde else None,
     }
     for path, value in flags.items():
         if value is not None:
