@@ -64,7 +64,7 @@ def test_applied_direction_orthogonal_to_window() -> None:
     torch.testing.assert_close(gram, torch.eye(5, dtype=torch.float64), rtol=0, atol=1e-10)
 
 
-@pytest.mark.parametrize("reorth", ["never", "auto", "always"])
+@pytest.mark.parametrize("reorth", ["never", "auto", "always", "gram"])
 def test_low_rank_gradient_stream_needs_second_pass(reorth: str) -> None:
     """Gradients in a fixed 5-d subspace (plus noise) with window 5: most of each gradient is
     projected away, one-pass Gram-Schmidt errors compound geometrically even in float64, and the
@@ -85,6 +85,21 @@ def test_low_rank_gradient_stream_needs_second_pass(reorth: str) -> None:
         assert worst > 1e-3  # the literal one-pass formula drifts: the reason for the second pass
     else:
         assert worst < 1e-6
+
+
+def test_gram_projection_is_eq13() -> None:
+    """The default ``reorth="gram"`` applies eq. 13 as written (the window being orthogonal)."""
+    gen = torch.Generator().manual_seed(5)
+    p = nn.Parameter(torch.zeros(400, dtype=torch.float64))
+    opt = SlidingWindowOGD([p], window=4, lr=0.1)
+    for _ in range(30):
+        window = opt.directions()
+        g = torch.randn(400, generator=gen, dtype=torch.float64) + 2.0  # correlated gradients
+        expected = g - sum(((g @ d) / (d @ d)) * d for d in window) if len(window) else g
+        opt.zero_grad()
+        p.grad.copy_(g)
+        opt.step()
+        torch.testing.assert_close(p.grad, expected, rtol=0, atol=1e-10)
 
 
 def test_not_orthogonal_beyond_window() -> None:

@@ -26,12 +26,22 @@ within 150-300 steps in float32 *and* in float64 (float64 only delays it; see te
 Two measures, both leaving exact-arithmetic eq. 13 unchanged:
 
 * the window and the projection are float64 (``u ~ 1e-16`` instead of ``6e-8``);
-* "twice is enough" (Giraud et al. 2005): a second Gram-Schmidt pass of ``lambda`` against the
-  window, by default only when it is needed, i.e. when the first pass removed more than half of the
-  energy, ``||lambda||^2 < ||g||^2 / 2`` (the Daniel-Gragg-Kaufman-Stewart criterion; below that
-  the amplification factor is <= 1, so errors grow at most additively). ``reorth="always"`` makes it
-  unconditional (branch-free, two more matrix-vector products), ``"never"`` gives the literal
-  one-pass formula.
+* the projection's coefficients come from the window's Gram matrix ``M = G G^T`` (``reorth="gram"``,
+  the default): ``c = M^{-1} G g`` instead of ``c_l = g.l / l.l``. For an orthogonal window ``M`` is
+  diagonal and the two agree (eq. 13); where round-off has left the window slightly non-orthogonal,
+  the solve still removes the whole component of ``g`` in the window's span, so errors do not
+  compound. ``M`` is kept up to date at no extra pass over the window: the row of the direction
+  enqueued at step ``t`` is measured at step ``t + 1`` in the same matrix product that computes
+  ``G g`` (``[g; l_t] @ G^T``). So a step reads the window twice (that product and ``G^T c``), like
+  the literal one-pass formula.
+
+  The alternatives are the classical ones: ``reorth="auto"`` runs a second Gram-Schmidt pass
+  ("twice is enough", Giraud et al. 2005) when the first removed more than half of the energy,
+  ``||lambda||^2 < ||g||^2 / 2`` (the Daniel-Gragg-Kaufman-Stewart criterion; below it the
+  amplification factor is <= 1); ``"always"`` makes the second pass unconditional; ``"never"`` is
+  the literal one-pass formula. In SAC on Nav2D the projection removes about half of the gradient's
+  norm on average, so "auto" took the second pass in about 90% of the updates, four reads of the
+  window instead of two; "gram" gives the same orthogonality at the cost of one pass.
 
 The float64 ``lambda`` is what is enqueued; its float32 rounding is what lands in the parameters (a
 relative perturbation of ~6e-8 per step that does not accumulate, because the window keeps the
@@ -40,10 +50,9 @@ window span, e.g. the same gradient twice) or come from a zero/non-finite gradie
 zeroed and not enqueued, so no projection ever divides by ~0 and the window never holds noise.
 
 Cost. The window is a preallocated ``(N + 1, P)`` float64 ring buffer (the extra row is a scratch
-slot that skipped directions are written to, so the skip needs no data-dependent branch; the only
-host read in a step is the "auto" re-orthogonalisation test, one CPU scalar); a pass is two
-matrix-vector products (``G @ g`` and ``G.T @ c``), O(N * P). Measured on this machine with one
-thread, P = 140k (a twin 256x256 critic), N = 10: about 2 ms per pass.
+slot that skipped directions are written to, so the skip needs no data-dependent branch; "gram" and
+"never" read nothing back to the host, "auto" reads one scalar per step); one read of the window is
+a matrix-vector product, O(N * P).
 """
 
 from __future__ import annotations
@@ -87,8 +96,10 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         base: optional optimizer class that takes the step on the projected gradient.
         base_kwargs: extra keyword arguments for ``base`` (``lr`` is passed separately).
         eps: relative norm below which ``lambda`` counts as zero (default ``1e-6``).
-        reorth: second Gram-Schmidt pass: ``"auto"`` (when the first removed over half the
-            energy), ``"always"`` or ``"never"`` (the literal one-pass eq. 13); see the module notes.
+        reorth: how round-off is kept from compounding: ``"gram"`` (default; coefficients from the
+            window's Gram matrix, one pass), a second Gram-Schmidt pass ``"auto"`` (when the first
+            removed over half the energy) or ``"always"``, or ``"never"`` (the literal one-pass
+            eq. 13); see the module notes.
     """
 
     def __init__(
@@ -99,14 +110,14 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         base: type[torch.optim.Optimizer] | Callable[..., torch.optim.Optimizer] | None = None,
         base_kwargs: dict[str, Any] | None = None,
         eps: float = 1e-6,
-        reorth: Literal["auto", "always", "never"] = "auto",
+        reorth: Literal["gram", "auto", "always", "never"] = "gram",
     ) -> None:
         if window < 0:
             raise ValueError(f"window must be >= 0, got {window}")
         if not eps > 0:
             raise ValueError(f"eps must be > 0, got {eps}")
-        if reorth not in ("auto", "always", "never"):
-            raise ValueError(f"reorth must be 'auto', 'always' or 'never', got {reorth!r}")
+        if reorth not in ("gram", "auto", "always", "never"):
+            raise ValueError(f"reorth must be 'gram', 'auto', 'always' or 'never', got {reorth!r}")
         if base is None and base_kwargs:
             raise ValueError("base_kwargs given without a base optimizer")
         flat = FlatParams(params)
@@ -135,6 +146,11 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         self._inv_sq = torch.zeros(self.window + 1, **f64)
         self._ptr = torch.zeros((), dtype=torch.int64, device=like.device)  # next slot to write
         self._count = torch.zeros((), dtype=torch.int64, device=like.device)  # filled slots
+        # reorth="gram": the window's Gram matrix (rows/columns of inactive slots are 0), and the
+        # slot whose row is not yet measured (the scratch row N when there is none).
+        self._gram = torch.zeros(self.window + 1, self.window + 1, **f64)
+        self._pending = torch.full((), self.window, dtype=torch.int64, device=like.device)
+        self._pair = torch.zeros(2, n, **f64)  # [g; the pending direction] (see _project_gram)
         self._eps_sq = self.eps**2
         zero = torch.zeros((), **f64)
         self._last: tuple[torch.Tensor, torch.Tensor, torch.Tensor] = (
@@ -163,10 +179,13 @@ class SlidingWindowOGD(torch.optim.Optimizer):
             g_sq = torch.dot(g, g).to(torch.float64)
             self._last, self._last_passes = (g_sq, g_sq, keep), 0
         else:
-            g64 = g.to(torch.float64)  # no copy if already float64; only read below
-            # Eq. 13: c_l = g.l / l.l for every row at once, then lambda = g - sum_l c_l l.
-            coef = torch.mv(self._dirs, g64).mul_(self._inv_sq)
-            lam = torch.addmv(g64, self._dirs.t(), coef, alpha=-1.0)
+            if self.reorth == "gram":
+                g64, lam = self._project_gram(g)
+            else:
+                g64 = g.to(torch.float64)  # no copy if already float64; only read below
+                # Eq. 13: c_l = g.l / l.l for every row at once, then lambda = g - sum_l c_l l.
+                coef = torch.mv(self._dirs, g64).mul_(self._inv_sq)
+                lam = torch.addmv(g64, self._dirs.t(), coef, alpha=-1.0)
             g_sq = torch.dot(g64, g64)
             lam_sq = torch.dot(lam, lam)
             passes = 1
@@ -178,7 +197,7 @@ class SlidingWindowOGD(torch.optim.Optimizer):
                 lam_sq = torch.dot(lam, lam)
                 passes = 2
             keep = lam_sq > g_sq * self._eps_sq  # False for g = 0 and for NaN/inf
-            lam = torch.where(keep, lam, 0.0)
+            lam.masked_fill_(~keep, 0.0)
             # Enqueue (Algorithm 2) without a host branch: a skipped direction goes to the
             # scratch row N with coefficient 0; the pointer and count advance only on keep.
             slot = torch.where(keep, self._ptr, self.window).view(1)
@@ -187,6 +206,7 @@ class SlidingWindowOGD(torch.optim.Optimizer):
             step_k = keep.to(torch.int64)
             self._ptr.add_(step_k).remainder_(self.window)
             self._count.add_(step_k).clamp_(max=self.window)
+            self._pending.copy_(slot[0])  # its Gram row is measured at the next step
             self._last, self._last_passes = (g_sq, lam_sq, keep), passes
             g.copy_(lam)  # the projected gradient, float32-rounded, is what gets applied
         if self.base is not None:
@@ -245,6 +265,8 @@ class SlidingWindowOGD(torch.optim.Optimizer):
             "inv_sq": self._inv_sq[: self.window].clone(),
             "ptr": int(self._ptr),
             "count": int(self._count),
+            "gram": self._gram.clone(),
+            "pending": int(self._pending),
             "param_groups": [{k: v for k, v in g.items() if k != "params"} for g in self.param_groups],
             "base": None if self.base is None else copy.deepcopy(self.base.state_dict()),
         }
@@ -262,6 +284,15 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         self._inv_sq[self.window] = 0.0
         self._ptr.fill_(int(state["ptr"]))
         self._count.fill_(int(state["count"]))
+        if "gram" in state:
+            self._gram.copy_(state["gram"])
+            self._pending.fill_(int(state["pending"]))
+            self._pair[1].copy_(self._dirs[int(state["pending"])])
+        else:  # a state saved before reorth="gram" existed: measure the window now
+            active = (self._inv_sq > 0).to(torch.float64)
+            self._gram.copy_(self._dirs @ self._dirs.t() * active.view(-1, 1) * active.view(1, -1))
+            self._pending.fill_(self.window)
+            self._pair[1].zero_()
         self.eps = float(state["eps"])
         self._eps_sq = self.eps**2
         self.reorth = state.get("reorth", self.reorth)
@@ -273,6 +304,29 @@ class SlidingWindowOGD(torch.optim.Optimizer):
                 group.update(saved)
 
     # ------------------------------------------------------------------ helpers
+
+    def _project_gram(self, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(g, lambda)`` in float64: ``g`` minus its projection onto the window's span.
+
+        One product ``[g; l_p] @ G^T`` reads the window once and yields both ``G g`` and the Gram
+        row of ``l_p``, the direction enqueued at the previous step (not yet measured; it is kept
+        in row 1 of a ``(2, P)`` buffer, where this step's ``lambda`` is written). Solving
+        ``M c = G g`` with the (diagonally scaled) Gram matrix ``M`` then gives the coefficients of
+        the orthogonal projection even where round-off has left the window slightly non-orthogonal,
+        so ``lambda = g - G^T c`` needs no second pass. For an exactly orthogonal window ``M`` is
+        diagonal and ``c_l = g.l / l.l``: eq. 13.
+        """
+        dirs, gram, pending, pair = self._dirs, self._gram, self._pending.view(1), self._pair
+        pair[0].copy_(g)
+        active = (self._inv_sq > 0).to(torch.float64)  # window rows; 0 for empty and scratch rows
+        both = torch.mm(pair, dirs.t())
+        row = both[1].mul_(active).mul_(active.index_select(0, pending))
+        gram.index_copy_(0, pending, row.view(1, -1))
+        gram.index_copy_(1, pending, row.view(-1, 1))
+        scale = torch.where(active > 0, gram.diagonal().clamp_min(1e-300).rsqrt(), 0.0)
+        system = gram * scale.view(-1, 1) * scale.view(1, -1) + torch.diag(1.0 - active)
+        coef = torch.linalg.solve(system, both[0].mul_(scale)).mul_(scale)
+        return pair[0], torch.addmv(pair[0], dirs.t(), coef, alpha=-1.0, out=pair[1])
 
     def _check_views(self) -> None:
         self.flat.check_views()
