@@ -43,12 +43,17 @@ class OGDConfig:
     ``theta <- theta - lr * lambda`` (eq. 14), which its analysis (eq. 15-19) assumes."""
     lr: float | None = None
     """Step size; ``None`` = ``sac.lr``."""
+    reorth: str = "gram"
+    """How round-off is kept from compounding in the window: ``gram`` (default), ``auto``,
+    ``always`` or ``never`` (see :class:`nsrl.optim.SlidingWindowOGD`)."""
 
     def __post_init__(self) -> None:
         if self.window < 0:
             raise UsageError(f"ogd.window must be >= 0, got {self.window}")
         if self.mode not in ("adam", "plain"):
             raise UsageError(f"ogd.mode must be adam|plain, got {self.mode!r}")
+        if self.reorth not in ("gram", "auto", "always", "never"):
+            raise UsageError(f"ogd.reorth must be gram|auto|always|never, got {self.reorth!r}")
 
 
 @dataclass
@@ -64,7 +69,9 @@ class TDEAgentConfig:
 def ogd_optimizer(cfg: OGDConfig) -> OptimizerFactory:
     def make(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:
         base = FlatAdam if cfg.mode == "adam" else None
-        return SlidingWindowOGD(params, window=cfg.window, lr=cfg.lr or lr, base=base)
+        return SlidingWindowOGD(
+            params, window=cfg.window, lr=cfg.lr or lr, base=base, reorth=cfg.reorth  # type: ignore[arg-type]
+        )
 
     return make
 
