@@ -40,6 +40,11 @@ NSRL_ENVS: dict[str, NsrlEnv] = {
             "nsrl.envs.nav2d:Nav2DEnv",
             "2-D Box2D navigation among moving obstacles, lidar observations (paper, Fig. 3-5)",
         ),
+        NsrlEnv(
+            "nsrl/DroneWind-v0",
+            "nsrl.envs.drone:DroneWindEnv",
+            "3-D quadcopter flight to a goal among pillars in a hidden wind (stands in for AirSim, Fig. 6-8)",
+        ),
     ]
 }
 
