@@ -41,6 +41,11 @@ NSRL_ENVS: dict[str, NsrlEnv] = {
             "2-D Box2D navigation among moving obstacles, lidar observations (paper, Fig. 3-5)",
         ),
         NsrlEnv(
+            "nsrl/Minitaur-v0",
+            "nsrl.envs.minitaur:MinitaurEnv",
+            "pybullet Minitaur quadruped running at a target speed, hidden base mass (paper, Fig. 3)",
+        ),
+        NsrlEnv(
             "nsrl/DroneWind-v0",
             "nsrl.envs.drone:DroneWindEnv",
             "3-D quadcopter flight to a goal among pillars in a hidden wind (stands in for AirSim, Fig. 6-8)",

@@ -1,0 +1,143 @@
+"""Does Minitaur's hidden base mass matter? A scripted check, without RL.
+
+One family of hand-written controllers drives ``nsrl/Minitaur-v0``: an open-loop trot on top of the
+env's stepping-in-place reference, read off the observed gait clock. Per leg, with ``phi`` the
+leg's phase: swing ``A sin(phi)`` (rad), and an extension offset of ``E max(0, cos phi)`` in the
+stance half-cycle minus ``L max(0, -cos phi)`` in the swing half (extra lift). Why this family:
+with the env's compliant legs the stride a given swing reaches shrinks with the load, and the
+stance extension and lift trade sag against toe clearance, so the best ``(A, E, L)`` moves with
+the mass, and a miss costs in both directions (overshooting the target speed with a light base,
+stalling with a heavy one).
+
+``(A, E, L)`` is tuned by grid search on tuning seeds, separately per mass on a grid of masses
+across the range. Then, on other seeds:
+
+- *privileged*: at every step uses the setting tuned for the mass nearest the true one
+  (``info["hidden"]``, the value in force for the next step);
+- *blind*: the single setting with the best mean return over all tuning masses (the best this
+  family can do without knowing the mass);
+- *mid-tuned*: the setting tuned for the middle of the range.
+
+They are compared where the mass is a fixed task drawn uniformly per episode; where it drifts
+within episodes as in ``configs/minitaur.toml`` (``dynamics="high", uncertainty="low"``); where it
+jumps to an independent value every ~100 steps (``dynamics="low", uncertainty="high"``); and at
+one fixed mid-range mass, where privileged and mid-tuned are the same controller. (The hidden
+process keeps the mass near the middle of its range, within +-1 quarter-range 68% of the time, so
+the changing scenes spend less time at the extremes than the uniform draws do.)
+
+Run (about 11 minutes on one core of a busy 2-core machine):
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/minitaur_gap.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from nsrl.envs import make_env
+from nsrl.envs.minitaur import LEG_PHASE, MinitaurEnv
+
+AMPLITUDES = (0.2, 0.3, 0.4, 0.5)  # A, rad of swing
+STANCE_EXTENSIONS = (0.0, 0.25, 0.5)  # E, rad added to a leg's extension in stance
+LIFTS = (0.0, 0.25)  # L, rad taken off a leg's extension in swing
+TUNE_MASSES = 5  # masses (kg) on an even grid over the range, each with its own tuned setting
+TUNE_SEEDS = (100, 101)
+Setting = tuple[float, float, float]
+
+
+def trot(obs: np.ndarray, setting: Setting, env: MinitaurEnv) -> np.ndarray:
+    """The open-loop trot's action, from the observed gait clock (the last two entries)."""
+    amplitude, stance, lift = setting
+    phase = math.atan2(float(obs[-2]), float(obs[-1])) + LEG_PHASE
+    swing = amplitude / env.swing_range * np.sin(phase)
+    ext = (stance * np.maximum(0.0, np.cos(phase)) - lift * np.maximum(0.0, -np.cos(phase)))
+    return np.clip(np.concatenate([swing, ext / env.extension_range]), -1, 1).astype(np.float32)
+
+
+def episode_return(env: MinitaurEnv, setting: Setting, seed: int) -> float:
+    obs, _ = env.reset(seed=seed)
+    total, done = 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(trot(obs, setting, env))
+        total, done = total + reward, terminated or truncated
+    return total
+
+
+SETTINGS: list[Setting] = list(itertools.product(AMPLITUDES, STANCE_EXTENSIONS, LIFTS))
+
+
+def tune(masses: np.ndarray) -> np.ndarray:
+    """Mean return of every setting at every tuning mass, shape (masses, settings)."""
+    env = MinitaurEnv()
+    table = np.zeros((len(masses), len(SETTINGS)))
+    for i, m in enumerate(masses):
+        env.set_hidden("base_mass", float(m))
+        for j, s in enumerate(SETTINGS):
+            table[i, j] = np.mean([episode_return(env, s, seed) for seed in TUNE_SEEDS])
+    env.close()
+    return table
+
+
+def evaluate(choose: Any, episodes: int, seed: int, **make_kw: Any) -> dict[str, float]:
+    """Mean return, length, speed and falls of ``choose(mass) -> (A, E, L)`` over lifelong episodes."""
+    env = make_env("nsrl/Minitaur-v0", **make_kw)
+    base: MinitaurEnv = env.unwrapped  # type: ignore[assignment]
+    stats: dict[str, list[float]] = {"return": [], "length": [], "speed": [], "fell": []}
+    obs, info = env.reset(seed=seed)
+    for _ in range(episodes):
+        ret, n, done = 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(trot(obs, choose(info["hidden"][0]), base))
+            ret, n, done = ret + float(reward), n + 1, terminated or truncated
+        for key, value in zip(stats, (ret, n, info["x"] / (n * base.control_dt), terminated), strict=True):
+            stats[key].append(float(value))
+        obs, info = env.reset()
+    env.close()
+    return {key: float(np.mean(v)) for key, v in stats.items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    low, high = MinitaurEnv.HIDDEN_PARAMS["base_mass"]
+    masses = np.linspace(low, high, TUNE_MASSES)
+    t0 = time.perf_counter()
+    table = tune(masses)
+    print(f"tuning: {len(masses)} masses x {len(SETTINGS)} settings x {len(TUNE_SEEDS)} seeds"
+          f" ({time.perf_counter() - t0:.0f} s)")
+    for m, row in zip(masses, table, strict=True):
+        best = SETTINGS[int(np.argmax(row))]
+        print(f"  base_mass {m:4.1f} kg: best (A, E, L) = {best}, return {row.max():6.1f}")
+    blind = SETTINGS[int(np.argmax(table.mean(axis=0)))]
+    mid = SETTINGS[int(np.argmax(table[len(masses) // 2]))]
+    print(f"  blind setting {blind}; mid-tuned {mid}")
+
+    def privileged(mass: float) -> Setting:
+        return SETTINGS[int(np.argmax(table[int(np.argmin(np.abs(masses - mass)))]))]
+
+    controllers = {"privileged": privileged, "blind": lambda m: blind, "mid-tuned": lambda m: mid}
+    scenes: dict[str, dict[str, Any]] = {
+        "fixed mass per episode, uniform draw": {"dynamics": 0.0, "reset_each_episode": True},
+        "changing mass (dynamics=high, uncertainty=low)": {"dynamics": "high", "uncertainty": "low"},
+        "jumping mass (dynamics=low, uncertainty=high)": {"dynamics": "low", "uncertainty": "high"},
+        f"fixed mid mass {(low + high) / 2:g} kg": {"task": [(low + high) / 2]},
+    }
+    print(f"{'setting':<48} {'controller':<11} {'return':>7} {'speed':>6} {'falls':>6} {'length':>7}")
+    for name, kw in scenes.items():
+        for label, choose in controllers.items():
+            t0 = time.perf_counter()
+            m = evaluate(choose, args.episodes, args.seed, **kw)
+            print(f"{name:<48} {label:<11} {m['return']:7.1f} {m['speed']:6.2f} {m['fell']:6.0%}"
+                  f" {m['length']:7.1f}  ({time.perf_counter() - t0:.0f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
