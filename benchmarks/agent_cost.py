@@ -2,52 +2,85 @@
 
 The TDE fit happens before the clock starts (it is a one-off cost, reported by the fit itself);
 what is timed is acting (encoder inference for ``v``), storing and one gradient step per env step
-through the sliding-window OGD, after learning starts.
+through the sliding-window OGD, after learning starts. The agents are timed in interleaved chunks
+(agent A 200 steps, agent B 200 steps, ...), so a change in the machine's load hits all of them.
+``--clock cpu`` counts the process's CPU time instead of wall time: with one torch thread that is
+the work done, and it stays meaningful on a machine that other jobs share.
 
     python benchmarks/agent_cost.py                          # Nav2D, sac vs tde-ogd, 1 thread
-    python benchmarks/agent_cost.py --agents sac tde tde-ogd --steps 1000
+    python benchmarks/agent_cost.py --agents sac tde tde-ogd --clock cpu
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 
 import torch
-from common import timed_steps
 
 from nsrl.agents import AgentBuild, EnvSpec, make_agent
 from nsrl.experiments.config import RunConfig
 from nsrl.experiments.runner import env_factory
 
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 
-def seconds_per_step(agent_name: str, env_id: str, steps: int, threads: int) -> float:
-    torch.set_num_threads(threads)
-    torch.manual_seed(0)
-    cfg = RunConfig(agent=agent_name)
-    cfg.env.id = env_id
-    cfg.sac.learning_starts = 1000
-    cfg.tde.fit.tasks, cfg.tde.fit.transitions = 2, 300  # the fit's quality does not change the cost
-    cfg.tde.fit.gan_steps, cfg.tde.fit.ae_steps = 20, 20
-    make = env_factory(cfg)
-    env = make()
-    agent = make_agent(agent_name, AgentBuild(EnvSpec.from_env(env), cfg, 0, make))
-    return timed_steps(agent, env, cfg.sac.learning_starts, steps) / steps
+
+class Stepper:
+    """One agent's training loop, resumable in chunks (the runner's loop without files/logging)."""
+
+    def __init__(self, agent_name: str, env_id: str, learning_starts: int) -> None:
+        torch.manual_seed(0)
+        cfg = RunConfig(agent=agent_name)
+        cfg.env.id = env_id
+        cfg.sac.learning_starts = learning_starts
+        cfg.tde.fit.tasks, cfg.tde.fit.transitions = 2, 300  # the fit's quality does not change the cost
+        cfg.tde.fit.gan_steps, cfg.tde.fit.ae_steps = 20, 20
+        make = env_factory(cfg)
+        self.env = make()
+        self.agent = make_agent(agent_name, AgentBuild(EnvSpec.from_env(self.env), cfg, 0, make))
+        obs, info = self.env.reset(seed=0)
+        self.agent.begin_episode(obs, info)
+        self.run(learning_starts)
+
+    def run(self, steps: int) -> None:
+        agent, env = self.agent, self.env
+        for _ in range(steps):
+            action = agent.act()
+            obs, reward, terminated, truncated, info = env.step(action)
+            agent.observe(action, float(reward), obs, terminated, truncated, info)
+            agent.update()
+            if terminated or truncated:
+                obs, info = env.reset()
+                agent.begin_episode(obs, info)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--env", default="nsrl/Nav2D-v0")
     ap.add_argument("--agents", nargs="+", default=["sac", "tde-ogd"])
-    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--steps", type=int, default=1000, help="timed steps per agent")
+    ap.add_argument("--chunk", type=int, default=200, help="steps per interleaved chunk")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--clock", choices=sorted(CLOCKS), default="wall")
     args = ap.parse_args()
-    base = None
+    torch.set_num_threads(args.threads)
+    clock = CLOCKS[args.clock]
+    steppers = {name: Stepper(name, args.env, 1000) for name in args.agents}
+    for s in steppers.values():
+        s.run(args.chunk)  # warm-up after learning starts (allocations, first window fills)
+    spent = dict.fromkeys(steppers, 0.0)
+    for _ in range(max(args.steps // args.chunk, 1)):
+        for name, s in steppers.items():
+            t0 = clock()
+            s.run(args.chunk)
+            spent[name] += clock() - t0
+    n = max(args.steps // args.chunk, 1) * args.chunk
+    base = spent.get("sac")
+    print(f"{args.env}, {args.threads} thread(s), {n} steps per agent, {args.clock} clock")
     print(f"{'agent':10} {'ms/step':>8} {'vs sac':>7}")
-    for name in args.agents:
-        s = seconds_per_step(name, args.env, args.steps, args.threads)
-        base = s if name == "sac" else base
-        ratio = f"{s / base:.2f}x" if base else ""
-        print(f"{name:10} {s * 1e3:>8.2f} {ratio:>7}", flush=True)
+    for name, sec in spent.items():
+        ratio = f"{sec / base:.2f}x" if base else ""
+        print(f"{name:10} {sec / n * 1e3:>8.2f} {ratio:>7}", flush=True)
 
 
 if __name__ == "__main__":
