@@ -47,8 +47,12 @@ def test_reusing_a_fitted_tde_file_and_shape_mismatch(tmp_path):
     nsrl("train", *PENDULUM, "--agent", "tde", "--steps", 200, "--out", out, *TINY_TDE, *FAST)
     again = tmp_path / "again"
     nsrl("train", *PENDULUM, "--agent", "tde", "--steps", 200, "--out", again, *FAST,
-         "--set", f"tde.file='{out / 'tde.pt'}'")
+         "--tde", out / "tde.pt")
     assert json.loads((again / "tde_report.json").read_text())["source"].endswith("tde.pt")
+    p = nsrl("train", *PENDULUM, "--agent", "tde", "--steps", 200, "--out", tmp_path / "none",
+             "--tde", tmp_path / "missing.pt", check=False)
+    assert p.returncode == 2 and "no TDE model file" in p.stderr and len(p.stderr.splitlines()) == 1
+    assert not (tmp_path / "none").exists()
     p = nsrl("train", "--env", "nsrl/Nav2D-v0", "--agent", "tde", "--steps", 200,
              "--out", tmp_path / "bad", "--set", f"tde.file='{out / 'tde.pt'}'", check=False)
     assert p.returncode == 2 and "obs" in p.stderr and not (tmp_path / "bad").exists()
