@@ -70,6 +70,9 @@ BAD = [
     (["eval", "/nonexistent/run"], "not found"),
     (["plot", "/nonexistent/run", "--out", "x.png"], "not found"),
     (["frobnicate"], "invalid choice"),
+    (["train", *PENDULUM, "--agent", "sac", "--tde", "x.pt"], "--tde is for the agents"),
+    (["train", *PENDULUM, "--agent", "tde-ogd", "--tde", "/nonexistent/x.pt"], "no TDE model file"),
+    (["train", *PENDULUM, "--set", "ogd.reorth=twice"], "ogd.reorth must be"),
 ]
 
 

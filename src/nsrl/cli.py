@@ -131,18 +131,24 @@ def _train_config(a: argparse.Namespace) -> Any:
     return from_dict(RunConfig, data)
 
 
+TDE_AGENTS = ("tde-ogd", "tde", "te-ogd")
+
+
 def cmd_train(a: argparse.Namespace) -> int:
     from nsrl.experiments import runner
 
     if a.resume is not None:
-        given = [f for f in ("env", "agent", "seed", "out", "config") if getattr(a, f)]
+        given = [f for f in ("env", "agent", "seed", "out", "config", "tde") if getattr(a, f)]
         if given:
             raise UsageError(f"--resume takes the run's own config; drop --{given[0]}")
         out = runner.resume(a.resume, steps=a.steps)
     else:
         if a.out is None:
             raise UsageError("train needs --out DIR (or --resume DIR)")
-        out = runner.start(_train_config(a), a.out, force=a.force)
+        cfg = _train_config(a)
+        if a.tde is not None and cfg.agent not in TDE_AGENTS:
+            raise UsageError(f"--tde is for the agents {', '.join(TDE_AGENTS)}, not {cfg.agent!r}")
+        out = runner.start(cfg, a.out, force=a.force)
     print(f"run folder: {out}")
     return 0
 
