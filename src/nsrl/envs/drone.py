@@ -45,6 +45,7 @@ import gymnasium as gym
 import numpy as np
 
 from nsrl.envs.bullet import import_pybullet
+from nsrl.envs.hidden import checked_hidden_value
 from nsrl.envs.nav2d import _check_number, _check_range, _fill_circle
 from nsrl.errors import UsageError
 
@@ -288,15 +289,7 @@ class DroneWindEnv(gym.Env):
 
     def set_hidden(self, name: str, value: float) -> None:
         """Set one hidden parameter; the next step uses it (nothing is cached at reset)."""
-        if name not in self.HIDDEN_PARAMS:
-            names = ", ".join(self.HIDDEN_PARAMS)
-            raise UsageError(f"unknown hidden parameter {name!r}; choose from {names}")
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise UsageError(f"hidden parameter {name} must be a number, got {value!r}") from None
-        if not math.isfinite(value):
-            raise UsageError(f"hidden parameter {name} must be a finite number, got {value}")
+        value = checked_hidden_value(self.HIDDEN_PARAMS, name, value)
         setattr(self, name, value)
 
     @property

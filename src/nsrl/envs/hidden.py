@@ -14,8 +14,9 @@ so ``rho = 1`` never moves, ``rho = 0`` draws a fresh independent task at every 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -183,3 +184,18 @@ class HiddenProcess:
         new = self.mu + self.rho * (self.value - self.mu) + math.sqrt(1 - self.rho**2) * self.sigma * eps
         self.value = np.clip(new, self.low, self.high)
         return True
+
+
+def checked_hidden_value(known: Iterable[str], name: str, value: Any) -> float:
+    """``value`` as a finite float for the hidden parameter ``name`` of an env whose parameters
+    are ``known``; a one-line :class:`UsageError` otherwise (what every ``set_hidden`` checks)."""
+    known = list(known)
+    if name not in known:
+        raise UsageError(f"unknown hidden parameter {name!r}; choose from {', '.join(known)}")
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise UsageError(f"hidden parameter {name} must be a number, got {value!r}") from None
+    if not math.isfinite(value):
+        raise UsageError(f"hidden parameter {name} must be a finite number, got {value}")
+    return value

@@ -42,6 +42,7 @@ import numpy as np
 import pybullet_data
 
 from nsrl.envs.bullet import import_pybullet
+from nsrl.envs.hidden import checked_hidden_value
 from nsrl.errors import UsageError
 
 pb = import_pybullet()  # without the build-time banner on stderr (one line per user error)
@@ -253,14 +254,8 @@ class MinitaurEnv(gym.Env):
     # -- hidden parameter -------------------------------------------------------------------------
     def set_hidden(self, name: str, value: float) -> None:
         """Set ``base_mass`` (kg); it acts from the next physics step on."""
-        if name not in self.HIDDEN_PARAMS:
-            names = ", ".join(self.HIDDEN_PARAMS)
-            raise UsageError(f"unknown hidden parameter {name!r}; choose from {names}")
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise UsageError(f"hidden parameter {name} must be a number, got {value!r}") from None
-        if not math.isfinite(value) or value <= 0:
+        value = checked_hidden_value(self.HIDDEN_PARAMS, name, value)
+        if value <= 0:
             raise UsageError(f"hidden parameter {name} must be a finite number > 0 (kg), got {value}")
         self.base_mass = value
         if self._client is not None:

@@ -30,6 +30,7 @@ import gymnasium as gym
 import numpy as np
 from Box2D import b2
 
+from nsrl.envs.hidden import checked_hidden_value
 from nsrl.errors import UsageError
 
 VEL_CLIP = 3.0  # observed velocities are divided by the top speed and clipped to +-VEL_CLIP
@@ -172,14 +173,8 @@ class Nav2DEnv(gym.Env):
 
     def set_hidden(self, name: str, value: float) -> None:
         """Set one hidden parameter; the next step uses it (nothing is cached at reset)."""
-        if name not in self.HIDDEN_PARAMS:
-            names = ", ".join(self.HIDDEN_PARAMS)
-            raise UsageError(f"unknown hidden parameter {name!r}; choose from {names}")
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise UsageError(f"hidden parameter {name} must be a number, got {value!r}") from None
-        if not math.isfinite(value) or (name == "friction" and value < 0):
+        value = checked_hidden_value(self.HIDDEN_PARAMS, name, value)
+        if name == "friction" and value < 0:
             raise UsageError(f"hidden parameter {name} must be a finite number (friction >= 0), got {value}")
         setattr(self, name, value)
 
