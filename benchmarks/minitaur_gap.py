@@ -1,9 +1,11 @@
 """Does Minitaur's hidden base mass matter? A scripted check, without RL.
 
-One family of hand-written controllers drives ``nsrl/Minitaur-v0``: an open-loop trot on top of the
-env's stepping-in-place reference, read off the observed gait clock. Per leg, with ``phi`` the
-leg's phase: swing ``A sin(phi)`` (rad), and an extension offset of ``E max(0, cos phi)`` in the
-stance half-cycle minus ``L max(0, -cos phi)`` in the swing half (extra lift). Why this family:
+One family of hand-written controllers drives ``nsrl/Minitaur-v0``: an open-loop trot read off the
+observed gait clock. Per leg, with ``phi`` the leg's phase: swing ``A sin(phi)`` (rad), and an
+extension offset of ``E max(0, cos phi)`` in the stance half-cycle minus ``(0.4 + L) max(0, -cos
+phi)`` in the swing half (a stepping lift of 0.4 rad plus ``L``). The action is this pose minus
+the env's own reference trot (which is the member ``(0.35, 0.15, 0.1)``), so the same ``(A, E, L)``
+drives the same motor targets whatever the env's reference. Why this family:
 with the env's compliant legs the stride a given swing reaches shrinks with the load, and the
 stance extension and lift trade sag against toe clearance, so the best ``(A, E, L)`` moves with
 the mass, and a miss costs in both directions (overshooting the target speed with a light base,
@@ -48,6 +50,7 @@ STANCE_EXTENSIONS = (0.0, 0.25, 0.5)  # E, rad added to a leg's extension in sta
 LIFTS = (0.0, 0.25)  # L, rad taken off a leg's extension in swing
 TUNE_MASSES = 5  # masses (kg) on an even grid over the range, each with its own tuned setting
 TUNE_SEEDS = (100, 101)
+STEPPING_LIFT = 0.4  # rad, the lift of every member in its swing half before L
 Setting = tuple[float, float, float]
 
 
@@ -55,9 +58,11 @@ def trot(obs: np.ndarray, setting: Setting, env: MinitaurEnv) -> np.ndarray:
     """The open-loop trot's action, from the observed gait clock (the last two entries)."""
     amplitude, stance, lift = setting
     phase = math.atan2(float(obs[-2]), float(obs[-1])) + LEG_PHASE
-    swing = amplitude / env.swing_range * np.sin(phase)
-    ext = (stance * np.maximum(0.0, np.cos(phase)) - lift * np.maximum(0.0, -np.cos(phase)))
-    return np.clip(np.concatenate([swing, ext / env.extension_range]), -1, 1).astype(np.float32)
+    swing = amplitude * np.sin(phase)
+    ext = stance * np.maximum(0.0, np.cos(phase)) - (STEPPING_LIFT + lift) * np.maximum(0.0, -np.cos(phase))
+    ref_swing, ref_ext = env.reference()  # the env adds its reference; the action is the rest
+    action = np.concatenate([(swing - ref_swing) / env.swing_range, (ext - ref_ext) / env.extension_range])
+    return np.clip(action, -1, 1).astype(np.float32)
 
 
 def episode_return(env: MinitaurEnv, setting: Setting, seed: int) -> float:

@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 from nsrl.cli import main
 from nsrl.envs import make_env
-from nsrl.envs.minitaur import LEG_PHASE, MinitaurEnv, leg_to_motor, pb
+from nsrl.envs.minitaur import MinitaurEnv, leg_to_motor, pb
 from nsrl.errors import UsageError
 
 SHORT = ["--env", "nsrl/Minitaur-v0", "--env-kwarg", "max_steps=50"]
@@ -28,12 +28,6 @@ def rollout(env: gym.Env, actions: np.ndarray, seed: int = 0) -> np.ndarray:
         if terminated or truncated:
             break
     return np.array(out)
-
-
-def trot(env: MinitaurEnv, amplitude: float = 0.4) -> np.ndarray:
-    """An open-loop trot on top of the reference stepping (as benchmarks/minitaur_gap.py)."""
-    swing = amplitude / env.swing_range * np.sin(env.phase() + LEG_PHASE)
-    return np.concatenate([swing, np.zeros(4)]).astype(np.float32)
 
 
 ACTIONS = np.random.default_rng(0).uniform(-1, 1, size=(60, 8)).astype(np.float32)
@@ -116,24 +110,41 @@ def test_mass_reaches_pybullet_at_once_and_through_the_wrapper():
         assert got == pytest.approx(info["hidden"][0], rel=1e-5)
 
 
-def test_a_trot_runs_forward_and_a_heavier_base_stalls_it():
-    outcomes = []
-    for mass in (1.5, 7.5):
-        env = MinitaurEnv(max_steps=150)
-        env.set_hidden("base_mass", mass)
-        env.reset(seed=0)
-        done = False
-        while not done:
-            _, _, terminated, truncated, info = env.step(trot(env))
-            done = terminated or truncated
-        outcomes.append((terminated, info["x"] / (env.t * env.control_dt)))
-    (light_fell, light_speed), (heavy_fell, heavy_speed) = outcomes
+def mean_speed(env: MinitaurEnv, mass: float, steps: int = 150) -> tuple[bool, float]:
+    """(fell, mean forward speed) of the zero action, i.e. the reference gait alone."""
+    env.set_hidden("base_mass", mass)
+    env.reset(seed=0)
+    for _ in range(steps):
+        _, _, terminated, _, info = env.step(np.zeros(8, dtype=np.float32))
+        if terminated:
+            break
+    return terminated, info["x"] / (env.t * env.control_dt)
+
+
+def test_the_reference_trot_runs_forward_and_a_heavier_base_stalls_it():
+    env = MinitaurEnv()
+    (light_fell, light_speed), (heavy_fell, heavy_speed) = mean_speed(env, 1.5), mean_speed(env, 7.5)
     assert not light_fell and light_speed > 0.3  # the same stride that carries a light base
     assert heavy_fell or heavy_speed < 0.6 * light_speed  # collapses or stalls a heavy one
 
 
+def test_the_reference_swing_is_what_moves_it_forward():
+    stepping = MinitaurEnv(reference_swing=0.0)  # lifts the legs in turn but swings none
+    fell, speed = mean_speed(stepping, 4.5)
+    assert not fell and abs(speed) < 0.1
+    # The reference is a pose added under the action: on the stepping env, a swing action in
+    # phase with the clock gives the trotting env's motor targets at zero action.
+    trotting = MinitaurEnv()
+    for env in (stepping, trotting):
+        env.reset(seed=2)  # the same gait phase
+    ref_swing, _ = trotting.reference()
+    action = np.concatenate([ref_swing / stepping.swing_range, np.zeros(4)])
+    np.testing.assert_allclose(stepping.motor_targets(action), trotting.motor_targets(np.zeros(8)))
+    assert not np.allclose(stepping.motor_targets(np.zeros(8)), trotting.motor_targets(np.zeros(8)))
+
+
 def test_reward_of_standing_still():
-    env = MinitaurEnv(reference_lift=0.0)
+    env = MinitaurEnv(reference_swing=0.0, reference_stance=0.0, reference_lift=0.0)
     env.reset(seed=0)
     for _ in range(30):
         _, reward, *_ = env.step(np.zeros(8, dtype=np.float32))

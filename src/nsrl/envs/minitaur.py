@@ -137,9 +137,11 @@ class MinitaurEnv(gym.Env):
         energy_weight: float = 0.001,
         drift_weight: float = 0.5,
         gait_frequency: float = 2.0,
-        reference_lift: float = 0.4,
-        swing_range: float = 0.7,
-        extension_range: float = 0.5,
+        reference_swing: float = 0.35,
+        reference_stance: float = 0.15,
+        reference_lift: float = 0.5,
+        swing_range: float = 0.35,
+        extension_range: float = 0.35,
         kp: float = 3.0,
         kd: float = 0.03,
         max_torque: float = 4.0,
@@ -161,6 +163,8 @@ class MinitaurEnv(gym.Env):
         self.energy_weight = _check_number("energy_weight", energy_weight, zero_ok=True)
         self.drift_weight = _check_number("drift_weight", drift_weight, zero_ok=True)
         self.gait_frequency = _check_number("gait_frequency", gait_frequency)
+        self.reference_swing = _check_number("reference_swing", reference_swing, zero_ok=True)
+        self.reference_stance = _check_number("reference_stance", reference_stance, zero_ok=True)
         self.reference_lift = _check_number("reference_lift", reference_lift, zero_ok=True)
         self.swing_range = _check_number("swing_range", swing_range, zero_ok=True)
         self.extension_range = _check_number("extension_range", extension_range, zero_ok=True)
@@ -282,14 +286,25 @@ class MinitaurEnv(gym.Env):
         """The gait clock (rad) at the current control step."""
         return self.phase0 + 2 * math.pi * self.gait_frequency * self.t * self.control_dt
 
+    def reference(self) -> tuple[np.ndarray, np.ndarray]:
+        """The reference trot at the current gait phase: per-leg swing and extension offset (rad).
+
+        Swing ``reference_swing * sin(phi)`` with ``phi`` the leg's phase; the extension is
+        lengthened by ``reference_stance * max(0, cos phi)`` in the stance half-cycle and shortened
+        by ``reference_lift * max(0, -cos phi)`` in the swing half (the toe clears the ground).
+        """
+        leg_phase = self.phase() + LEG_PHASE
+        cos = np.cos(leg_phase)
+        swing = self.reference_swing * np.sin(leg_phase)
+        extension = self.reference_stance * np.maximum(0.0, cos) - self.reference_lift * np.maximum(0.0, -cos)
+        return swing, extension
+
     def motor_targets(self, action: np.ndarray) -> np.ndarray:
         """Desired motor angles for ``action`` at the current gait phase."""
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(8), -1.0, 1.0)
-        leg_phase = self.phase() + LEG_PHASE
-        lift = self.reference_lift * np.maximum(0.0, -np.cos(leg_phase))  # lifted in the swing half
-        swing = self.swing_range * a[:4]
-        extension = STAND_EXTENSION - lift + self.extension_range * a[4:]
-        return leg_to_motor(swing, extension)
+        swing, extension = self.reference()
+        return leg_to_motor(swing + self.swing_range * a[:4],
+                            STAND_EXTENSION + extension + self.extension_range * a[4:])
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._client is None:
