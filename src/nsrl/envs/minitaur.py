@@ -18,12 +18,16 @@ reach the target depend on the mass, in both directions. The speed tolerance of 
 credit at the target, none 0.2 m/s away) makes that miss cost.
 
 Why a reference gait: a trot learnt from scratch takes pybullet's Minitaur about 10^6 samples;
-nsrl's budget is a few 10^4. So the policy steers a built-in *stepping-in-place* trot: the
-reference only lifts each diagonal pair of legs in turn (it goes nowhere on its own) and the
-policy adds swing and extension per leg. Walking forward needs a swing in phase with the stepping
-(the gait clock is observed). ``reference_lift=0`` removes the reference: the action is then a
-plain leg pose around standing. ``benchmarks/minitaur_gap.py`` measures what knowing the mass is
-worth to a scripted trot.
+nsrl's budget is a few 10^4. So, as in pybullet's trotting Minitaur, the policy adds a residual to
+a built-in open-loop trot: swing ``0.35 sin(phi)``, stance extension ``0.15 max(0, cos phi)`` and
+swing lift ``0.5 max(0, -cos phi)`` per leg, the best setting of ``benchmarks/minitaur_gap.py``'s
+family for the nominal 4.5 kg robot (the middle of the mass range), i.e. the trot an engineer
+would tune for the robot on the bench. On its own it runs at the target speed at 4.5 kg,
+overshoots it with a light base and stalls under a heavy one, so the residual that keeps the speed
+depends on the mass. (A first version used a stepping-in-place reference that went nowhere by
+itself; in 3x10^4 steps SAC did not learn to walk on it, see the README. ``reference_swing=0,
+reference_stance=0, reference_lift=0.4, swing_range=0.7, extension_range=0.5`` is that version.)
+All three ``reference_*`` at 0 leave a plain leg pose around standing.
 
 One pybullet client per env instance (DIRECT mode, no GUI), created at the first ``reset`` and
 released by ``close``; the URDF is loaded once per client and every reset restores a saved,
@@ -98,9 +102,8 @@ class MinitaurEnv(gym.Env):
 
     Action (8, in [-1, 1]): per leg (front-left, back-left, front-right, back-right) a swing
     (x ``swing_range`` rad; positive moves the foot backwards) and then per leg an extension
-    (x ``extension_range`` rad; positive lengthens the leg), both added to the reference
-    stepping-in-place trot, which shortens a leg by up to ``reference_lift`` rad in its swing
-    half-cycle. :func:`leg_to_motor` maps the result to 8 desired motor angles, which a PD motor
+    (x ``extension_range`` rad; positive lengthens the leg), both added to the reference trot
+    (:meth:`reference`: ``reference_swing``, ``reference_stance``, ``reference_lift`` rad). :func:`leg_to_motor` maps the result to 8 desired motor angles, which a PD motor
     model (``kp``, ``kd``, torque limit ``max_torque``) tracks at every physics step.
 
     Reward per control step: ``alive_bonus + (1 - alive_bonus) * max(0, 1 - |vx - v*| /
