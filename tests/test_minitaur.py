@@ -1,13 +1,14 @@
 """The pybullet Minitaur env: API conformance, determinism, the hidden base mass, episode ends, CLI."""
 
 import csv
+import json
 import math
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import FAST, nsrl
+from conftest import FAST, TINY_FIT, nsrl
 from gymnasium.utils.env_checker import check_env
 
 from nsrl.cli import main
@@ -257,3 +258,13 @@ def test_cli_bad_env_keyword_is_one_line_and_writes_nothing(tmp_path):
     assert p.returncode == 2  # one line on stderr: pybullet's import banner is kept off it
     assert p.stderr.strip().splitlines() == ["nsrl: error: kp must be a number > 0, got -1"]
     assert not out.exists()
+
+
+def test_cli_tde_fit_and_probe(tmp_path):
+    model = tmp_path / "tde.pt"
+    nsrl("tde", "fit", *SHORT, "--tasks", 3, "--transitions", 40, "--seed", 0, "--threads", 1,
+         "--out", model, *TINY_FIT)
+    p = nsrl("tde", "probe", model, *SHORT, "--tasks", 4, "--transitions", 20, "--seed", 1, "--threads", 1,
+             "--json")
+    result = json.loads(p.stdout)
+    assert set(result["r2_v_per_dim"]) == {"base_mass"} and result["test_tasks"] == 2
