@@ -143,6 +143,7 @@ class MinitaurEnv(gym.Env):
         reference_swing: float = 0.35,
         reference_stance: float = 0.15,
         reference_lift: float = 0.5,
+        swing_action: str = "amplitude",
         swing_range: float = 0.35,
         extension_range: float = 0.35,
         kp: float = 3.0,
@@ -169,6 +170,9 @@ class MinitaurEnv(gym.Env):
         self.reference_swing = _check_number("reference_swing", reference_swing, zero_ok=True)
         self.reference_stance = _check_number("reference_stance", reference_stance, zero_ok=True)
         self.reference_lift = _check_number("reference_lift", reference_lift, zero_ok=True)
+        if swing_action not in ("amplitude", "offset"):
+            raise UsageError(f"swing_action must be 'amplitude' or 'offset', got {swing_action!r}")
+        self.swing_action = swing_action
         self.swing_range = _check_number("swing_range", swing_range, zero_ok=True)
         self.extension_range = _check_number("extension_range", extension_range, zero_ok=True)
         self.kp = _check_number("kp", kp)
@@ -306,8 +310,11 @@ class MinitaurEnv(gym.Env):
         """Desired motor angles for ``action`` at the current gait phase."""
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(8), -1.0, 1.0)
         swing, extension = self.reference()
-        return leg_to_motor(swing + self.swing_range * a[:4],
-                            STAND_EXTENSION + extension + self.extension_range * a[4:])
+        if self.swing_action == "amplitude":  # a changes the amplitude of each leg's swing
+            swing = swing + self.swing_range * a[:4] * np.sin(self.phase() + LEG_PHASE)
+        else:  # "offset": a is added to the swing angle
+            swing = swing + self.swing_range * a[:4]
+        return leg_to_motor(swing, STAND_EXTENSION + extension + self.extension_range * a[4:])
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._client is None:
