@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env
 
 from nsrl.cli import main
 from nsrl.envs import make_env
-from nsrl.envs.minitaur import MinitaurEnv, leg_to_motor, pb
+from nsrl.envs.minitaur import LEG_PHASE, SWING_SIGN, MinitaurEnv, leg_to_motor, pb
 from nsrl.errors import UsageError
 
 SHORT = ["--env", "nsrl/Minitaur-v0", "--env-kwarg", "max_steps=50"]
@@ -133,15 +133,31 @@ def test_the_reference_swing_is_what_moves_it_forward():
     stepping = MinitaurEnv(reference_swing=0.0)  # lifts the legs in turn but swings none
     fell, speed = mean_speed(stepping, 4.5)
     assert not fell and abs(speed) < 0.1
-    # The reference is a pose added under the action: on the stepping env, a swing action in
-    # phase with the clock gives the trotting env's motor targets at zero action.
+    # The swing action scales each leg's swing amplitude: on the stepping env a constant action
+    # of reference_swing / swing_range gives the trotting env's motor targets at zero action.
     trotting = MinitaurEnv()
     for env in (stepping, trotting):
         env.reset(seed=2)  # the same gait phase
-    ref_swing, _ = trotting.reference()
-    action = np.concatenate([ref_swing / stepping.swing_range, np.zeros(4)])
+    action = np.concatenate([np.full(4, trotting.reference_swing / stepping.swing_range), np.zeros(4)])
     np.testing.assert_allclose(stepping.motor_targets(action), trotting.motor_targets(np.zeros(8)))
     assert not np.allclose(stepping.motor_targets(np.zeros(8)), trotting.motor_targets(np.zeros(8)))
+
+
+def test_swing_action_modes():
+    amplitude, offset = MinitaurEnv(), MinitaurEnv(swing_action="offset")
+    for env in (amplitude, offset):
+        env.reset(seed=4)
+    sin = np.sin(amplitude.phase() + LEG_PHASE)
+    a = np.array([0.5, -0.5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    def swing(motors: np.ndarray) -> np.ndarray:  # the inverse of leg_to_motor's swing
+        return (motors[1::2] - motors[0::2]) / 2 * SWING_SIGN
+
+    ref = swing(amplitude.motor_targets(np.zeros(8)))
+    np.testing.assert_allclose(swing(amplitude.motor_targets(a)) - ref, 0.35 * a[:4] * sin, atol=1e-12)
+    np.testing.assert_allclose(swing(offset.motor_targets(a)) - ref, 0.35 * a[:4], atol=1e-12)
+    with pytest.raises(UsageError, match="swing_action must be 'amplitude' or 'offset'"):
+        MinitaurEnv(swing_action="phase")
 
 
 def test_reward_of_standing_still():
