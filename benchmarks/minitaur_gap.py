@@ -61,7 +61,11 @@ def trot(obs: np.ndarray, setting: Setting, env: MinitaurEnv) -> np.ndarray:
     swing = amplitude * np.sin(phase)
     ext = stance * np.maximum(0.0, np.cos(phase)) - (STEPPING_LIFT + lift) * np.maximum(0.0, -np.cos(phase))
     ref_swing, ref_ext = env.reference()  # the env adds its reference; the action is the rest
-    action = np.concatenate([(swing - ref_swing) / env.swing_range, (ext - ref_ext) / env.extension_range])
+    if env.swing_action == "amplitude":
+        swing_action = np.full(4, (amplitude - env.reference_swing) / env.swing_range)
+    else:
+        swing_action = (swing - ref_swing) / env.swing_range
+    action = np.concatenate([swing_action, (ext - ref_ext) / env.extension_range])
     return np.clip(action, -1, 1).astype(np.float32)
 
 
