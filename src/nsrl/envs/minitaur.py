@@ -23,11 +23,17 @@ a built-in open-loop trot: swing ``0.35 sin(phi)``, stance extension ``0.15 max(
 swing lift ``0.5 max(0, -cos phi)`` per leg, the best setting of ``benchmarks/minitaur_gap.py``'s
 family for the nominal 4.5 kg robot (the middle of the mass range), i.e. the trot an engineer
 would tune for the robot on the bench. On its own it runs at the target speed at 4.5 kg,
-overshoots it with a light base and stalls under a heavy one, so the residual that keeps the speed
-depends on the mass. (A first version used a stepping-in-place reference that went nowhere by
-itself; in 3x10^4 steps SAC did not learn to walk on it, see the README. ``reference_swing=0,
-reference_stance=0, reference_lift=0.4, swing_range=0.7, extension_range=0.5`` is that version.)
-All three ``reference_*`` at 0 leave a plain leg pose around standing.
+overshoots it with a light base and stalls under a heavy one, so the gait that keeps the speed
+depends on the mass. The swing action scales each leg's swing amplitude (PMTG-style: the policy
+modulates a trajectory generator, as in Iscen et al.'s Minitaur work), so the best mass-aware
+gait is a constant action per mass; the extension action is a plain per-leg offset, free to
+react at any phase.
+
+How it got here (README, Minitaur): a stepping-in-place reference with swing offsets (SAC did not
+learn to walk on it in 3x10^4 steps), then this trot with swing offsets (in 5x10^4 steps SAC
+fell below the trot it started from). ``reference_swing=0, reference_stance=0,
+reference_lift=0.4, swing_action="offset", swing_range=0.7, extension_range=0.5`` is the first
+version. All three ``reference_*`` at 0 leave a plain leg pose around standing.
 
 One pybullet client per env instance (DIRECT mode, no GUI), created at the first ``reset`` and
 released by ``close``; the URDF is loaded once per client and every reset restores a saved,
@@ -100,11 +106,16 @@ class MinitaurEnv(gym.Env):
     the gait clock (``gait_frequency``). Rates are clipped to +-5 after scaling. The base's speed
     and height are not observed (a robot's IMU does not measure them).
 
-    Action (8, in [-1, 1]): per leg (front-left, back-left, front-right, back-right) a swing
-    (x ``swing_range`` rad; positive moves the foot backwards) and then per leg an extension
-    (x ``extension_range`` rad; positive lengthens the leg), both added to the reference trot
-    (:meth:`reference`: ``reference_swing``, ``reference_stance``, ``reference_lift`` rad). :func:`leg_to_motor` maps the result to 8 desired motor angles, which a PD motor
-    model (``kp``, ``kd``, torque limit ``max_torque``) tracks at every physics step.
+    Action (8, in [-1, 1]), on top of the reference trot (:meth:`reference`: ``reference_swing``,
+    ``reference_stance``, ``reference_lift`` rad): per leg (front-left, back-left, front-right,
+    back-right) a swing, then per leg an extension. With ``swing_action="amplitude"`` (default) the
+    swing action changes that leg's swing amplitude by up to ``swing_range`` rad (the swing is
+    ``(reference_swing + swing_range * a) sin(phi)``, so a constant action is a steady gait); with
+    ``"offset"`` it adds ``swing_range * a`` rad to the swing angle (positive moves the foot
+    backwards). The extension action adds ``extension_range * a`` rad to the leg's extension
+    (positive lengthens it). :func:`leg_to_motor` maps the result to 8 desired motor angles,
+    which a PD motor model (``kp``, ``kd``, torque limit ``max_torque``) tracks at every physics
+    step.
 
     Reward per control step: ``alive_bonus + (1 - alive_bonus) * max(0, 1 - |vx - v*| /
     speed_tolerance) - energy_weight * power - drift_weight * |vy|``, with ``v*`` the
@@ -193,7 +204,7 @@ class MinitaurEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-high, high)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
         self._client: int | None = None
-        self.t, self.phase0 = 0, 0.0
+        self.t, self._substep, self.phase0 = 0, 0, 0.0
 
     @staticmethod
     def _check_frame(frame_size: Any) -> tuple[int, int]:
@@ -282,7 +293,7 @@ class MinitaurEnv(gym.Env):
         pb.restoreState(self._saved, physicsClientId=self._client)
         self._apply_mass()
         rng = self.np_random
-        self.t, self.phase0 = 0, float(rng.uniform(0, 2 * math.pi))  # where in the stride it starts
+        self.t, self._substep, self.phase0 = 0, 0, float(rng.uniform(0, 2 * math.pi))  # where in the stride it starts
         push = rng.uniform(-0.05, 0.05, size=2)  # a small random shove, so starts differ
         pb.resetBaseVelocity(self._robot, [push[0], push[1], 0.0], [0, 0, 0], physicsClientId=self._client)
         q, dq = self._motor_states()
@@ -290,8 +301,9 @@ class MinitaurEnv(gym.Env):
         return self._observe(q, dq), {"x": 0.0, "speed": 0.0}
 
     def phase(self) -> float:
-        """The gait clock (rad) at the current control step."""
-        return self.phase0 + 2 * math.pi * self.gait_frequency * self.t * self.control_dt
+        """The gait clock (rad) now: at the current control step, plus the physics substeps done in it."""
+        elapsed = (self.t * self.action_repeat + self._substep) * self.physics_dt
+        return self.phase0 + 2 * math.pi * self.gait_frequency * elapsed
 
     def reference(self) -> tuple[np.ndarray, np.ndarray]:
         """The reference trot at the current gait phase: per-leg swing and extension offset (rad).
@@ -322,14 +334,14 @@ class MinitaurEnv(gym.Env):
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (8,) or not np.all(np.isfinite(action)):
             raise UsageError(f"action must be 8 finite numbers, got {action!r}")
-        target = self.motor_targets(action)
         start = self._base()[0]
         power = 0.0
-        for _ in range(self.action_repeat):
-            q, dq, self._tau = self._physics_step(target)
+        for k in range(self.action_repeat):  # the reference follows the clock at every physics step
+            self._substep = k
+            q, dq, self._tau = self._physics_step(self.motor_targets(action))
             power += float(np.abs(self._tau * dq).sum())
         pos, orn, _ = self._base()
-        self.t += 1
+        self.t, self._substep = self.t + 1, 0
         vx, vy = (pos[:2] - start[:2]) / self.control_dt
         power /= self.action_repeat
         track = max(0.0, 1.0 - abs(vx - self.target_speed) / self.speed_tolerance)
