@@ -1,11 +1,12 @@
 """Does Minitaur's hidden base mass matter? A scripted check, without RL.
 
-One family of hand-written controllers drives ``nsrl/Minitaur-v0``: an open-loop trot read off the
-observed gait clock. Per leg, with ``phi`` the leg's phase: swing ``A sin(phi)`` (rad), and an
-extension offset of ``E max(0, cos phi)`` in the stance half-cycle minus ``(0.4 + L) max(0, -cos
-phi)`` in the swing half (a stepping lift of 0.4 rad plus ``L``). The action is this pose minus
-the env's own reference trot (which is the member ``(0.35, 0.15, 0.1)``), so the same ``(A, E, L)``
-drives the same motor targets whatever the env's reference. Why this family:
+One family of hand-written controllers drives ``nsrl/Minitaur-v0``: open-loop trots on the gait
+clock. Per leg, with ``phi`` the leg's phase: swing ``A sin(phi)`` (rad), and an extension offset
+of ``E max(0, cos phi)`` in the stance half-cycle minus ``(0.4 + L) max(0, -cos phi)`` in the
+swing half (a stepping lift of 0.4 rad plus ``L``). That is the env's reference gait with
+``reference_swing=A, reference_stance=E, reference_lift=0.4+L``, so each member is run exactly as
+the env's reference under a zero action (the env's default reference is the member ``(0.35, 0.15,
+0.1)``, the best one found for the middle mass on a finer grid). Why this family:
 with the env's compliant legs the stride a given swing reaches shrinks with the load, and the
 stance extension and lift trade sag against toe clearance, so the best ``(A, E, L)`` moves with
 the mass, and a miss costs in both directions (overshooting the target speed with a light base,
@@ -36,14 +37,13 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import math
 import time
 from typing import Any
 
 import numpy as np
 
 from nsrl.envs import make_env
-from nsrl.envs.minitaur import LEG_PHASE, MinitaurEnv
+from nsrl.envs.minitaur import MinitaurEnv
 
 AMPLITUDES = (0.2, 0.3, 0.4, 0.5)  # A, rad of swing
 STANCE_EXTENSIONS = (0.0, 0.25, 0.5)  # E, rad added to a leg's extension in stance
@@ -55,18 +55,10 @@ Setting = tuple[float, float, float]
 
 
 def trot(obs: np.ndarray, setting: Setting, env: MinitaurEnv) -> np.ndarray:
-    """The open-loop trot's action, from the observed gait clock (the last two entries)."""
+    """The open-loop trot ``setting``: the env's own reference gait set to it, and a zero action."""
     amplitude, stance, lift = setting
-    phase = math.atan2(float(obs[-2]), float(obs[-1])) + LEG_PHASE
-    swing = amplitude * np.sin(phase)
-    ext = stance * np.maximum(0.0, np.cos(phase)) - (STEPPING_LIFT + lift) * np.maximum(0.0, -np.cos(phase))
-    ref_swing, ref_ext = env.reference()  # the env adds its reference; the action is the rest
-    if env.swing_action == "amplitude":
-        swing_action = np.full(4, (amplitude - env.reference_swing) / env.swing_range)
-    else:
-        swing_action = (swing - ref_swing) / env.swing_range
-    action = np.concatenate([swing_action, (ext - ref_ext) / env.extension_range])
-    return np.clip(action, -1, 1).astype(np.float32)
+    env.reference_swing, env.reference_stance, env.reference_lift = amplitude, stance, STEPPING_LIFT + lift
+    return np.zeros(8, dtype=np.float32)
 
 
 def episode_return(env: MinitaurEnv, setting: Setting, seed: int) -> float:
