@@ -45,7 +45,8 @@ def main() -> None:
     env.close()
     se = statistics.stdev(returns) / len(returns) ** 0.5
     print(f"zero action on {args.config}: return {statistics.fmean(returns):.1f} ± {se:.1f}"
-          f" over {args.episodes} episodes (seed {args.seed}; min {min(returns):.1f}, max {max(returns):.1f})")
+          f" over {args.episodes} episodes (seed {args.seed}; min {min(returns):.1f},"
+          f" max {max(returns):.1f})")
 
 
 if __name__ == "__main__":

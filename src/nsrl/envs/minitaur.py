@@ -293,7 +293,8 @@ class MinitaurEnv(gym.Env):
         pb.restoreState(self._saved, physicsClientId=self._client)
         self._apply_mass()
         rng = self.np_random
-        self.t, self._substep, self.phase0 = 0, 0, float(rng.uniform(0, 2 * math.pi))  # where in the stride it starts
+        # Where in the stride it starts.
+        self.t, self._substep, self.phase0 = 0, 0, float(rng.uniform(0, 2 * math.pi))
         push = rng.uniform(-0.05, 0.05, size=2)  # a small random shove, so starts differ
         pb.resetBaseVelocity(self._robot, [push[0], push[1], 0.0], [0, 0, 0], physicsClientId=self._client)
         q, dq = self._motor_states()
