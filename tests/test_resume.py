@@ -6,8 +6,12 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
+import torch
 from conftest import FAST, PENDULUM, nsrl
+
+from nsrl.experiments import provenance
 
 ARGS = [*PENDULUM, "--agent", "sac", "--steps", 1600, "--seed", 7, "--checkpoint-every", 300,
         "--dynamics", "high", "--uncertainty", "high", *FAST]
@@ -54,3 +58,13 @@ def test_resume_with_more_steps_extends_a_finished_run(tmp_path):
     nsrl("train", "--resume", run, "--steps", 800)
     assert [r[1] for r in table(run)] == ["0", "1", "2", "3"]
     assert "steps = 800" in (run / "config.toml").read_text()
+    # Each start and resume is on record: the commit that ran and the command line.
+    records = provenance.read(run)
+    assert [r["event"] for r in records] == ["start", "resume"]
+    assert records[1]["argv"][-2:] == ["--steps", "800"] and records[0]["torch"] == torch.__version__
+    head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                          cwd=Path(__file__).parent)
+    if head.returncode == 0:  # tested from a git checkout: the record names its commit
+        assert records[0]["git"] == head.stdout.strip() and isinstance(records[0]["git_dirty"], bool)
+    nsrl("train", *PENDULUM, "--steps", 200, "--out", run, "--force", *FAST)
+    assert [r["event"] for r in provenance.read(run)] == ["start"]  # --force starts the record afresh

@@ -1,9 +1,11 @@
 """One run: build env and agent, train, evaluate, checkpoint, resume.
 
 The run folder is the unit (as in Dopamine): ``config.toml`` (fully resolved), ``metrics.csv``,
-TensorBoard events under ``tb/`` and ``checkpoints/``. Checkpoints are taken at the first episode
-end after every ``checkpoint_every`` steps, where the env holds no mid-episode state, so a resumed
-run continues *exactly* as an uninterrupted one would (same ``metrics.csv``).
+TensorBoard events under ``tb/``, ``checkpoints/`` and ``provenance.jsonl`` (git commit, versions
+and command line of every start and resume, :mod:`nsrl.experiments.provenance`). Checkpoints are
+taken at the first episode end after every ``checkpoint_every`` steps, where the env holds no
+mid-episode state, so a resumed run continues *exactly* as an uninterrupted one would (same
+``metrics.csv``).
 """
 
 from __future__ import annotations
@@ -24,13 +26,14 @@ import torch
 from nsrl.agents import Agent, AgentBuild, EnvSpec, make_agent
 from nsrl.envs.registration import make_env
 from nsrl.errors import UsageError
+from nsrl.experiments import provenance
 from nsrl.experiments.checkpoint import env_state, load_env_state, load_latest, save_checkpoint
 from nsrl.experiments.config import RunConfig, dump_config, load_config
 from nsrl.experiments.logger import MetricsCSV, Progress, TensorBoard
 
 EnvFactory = Callable[[], gym.Env]
 EVAL_SEED_OFFSET = 1_000_003
-RUN_FILES = ("config.toml", "metrics.csv", "checkpoints")
+RUN_FILES = ("config.toml", "metrics.csv", "checkpoints", provenance.PROVENANCE_FILE)
 
 
 def env_factory(cfg: RunConfig) -> EnvFactory:
@@ -244,6 +247,7 @@ def start(cfg: RunConfig, out: Path, force: bool = False, make: EnvFactory | Non
                 p.unlink()
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.toml").write_text(dump_config(cfg))
+    provenance.record(out, "start")
     run.agent.save_artifacts(out)
     return run.train()
 
@@ -269,6 +273,7 @@ def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) 
         return out  # nothing left to do
     if steps is not None:
         (out / "config.toml").write_text(dump_config(cfg))
+    provenance.record(out, "resume")
     return run.train(resume_state=state)
 
 

@@ -1,0 +1,67 @@
+"""Where a run's numbers came from: one JSON line per start or resume in ``provenance.jsonl``.
+
+Each line records the event (``start``, ``resume``), the UTC time, the git commit of the nsrl source
+that ran (and whether its tracked files had uncommitted changes), the nsrl, torch, numpy, gymnasium
+and Python versions, the host and the command line. A run extended with ``--resume --steps`` gets a
+second line, so the commit of each stretch of ``metrics.csv`` is on record.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+import torch
+
+import nsrl
+
+PROVENANCE_FILE = "provenance.jsonl"
+
+
+def _git(*args: str) -> str | None:
+    """``git args`` run in nsrl's source folder; None when it is no git checkout or git fails."""
+    try:
+        proc = subprocess.run(["git", *args], cwd=Path(nsrl.__file__).resolve().parent,
+                              capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return proc.stdout.strip() if proc.returncode == 0 else None
+
+
+def provenance(event: str) -> dict[str, Any]:
+    """The record for ``event`` (see the module docstring)."""
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    return {
+        "event": event,
+        "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "git": _git("rev-parse", "HEAD"),
+        "git_dirty": None if status is None else bool(status),
+        "nsrl": nsrl.__version__,
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "gymnasium": gymnasium.__version__,
+        "python": platform.python_version(),
+        "host": platform.node(),
+        "argv": sys.argv,
+    }
+
+
+def record(out: Path, event: str) -> None:
+    """Append the record for ``event`` to ``out/provenance.jsonl``."""
+    with open(out / PROVENANCE_FILE, "a") as f:
+        f.write(json.dumps(provenance(event)) + "\n")
+
+
+def read(out: Path) -> list[dict[str, Any]]:
+    """The records of the run in ``out``, oldest first (empty for runs made before this file)."""
+    path = out / PROVENANCE_FILE
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
