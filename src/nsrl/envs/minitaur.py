@@ -29,11 +29,13 @@ modulates a trajectory generator, as in Iscen et al.'s Minitaur work), so the be
 gait is a constant action per mass; the extension action is a plain per-leg offset, free to
 react at any phase.
 
-How it got here (README, Minitaur): a stepping-in-place reference with swing offsets (SAC did not
-learn to walk on it in 3x10^4 steps), then this trot with swing offsets (in 5x10^4 steps SAC
-fell below the trot it started from). ``reference_swing=0, reference_stance=0,
-reference_lift=0.4, swing_action="offset", swing_range=0.7, extension_range=0.5`` is the first
-version. All three ``reference_*`` at 0 leave a plain leg pose around standing.
+How it got here (the README's Minitaur section has the numbers): a stepping-in-place reference
+with swing offsets (SAC did not learn to walk on it in 3x10^4 steps), then this trot with swing
+offsets held for each 20 ms control step (in 3-5x10^4 steps SAC fell below the trot it started
+from), then the amplitude action and the reference following the clock at every physics step.
+``reference_swing=0, reference_stance=0, reference_lift=0.4, swing_action="offset",
+swing_range=0.7, extension_range=0.5`` is close to the first version (its reference was held for
+the control step). All three ``reference_*`` at 0 leave a plain leg pose around standing.
 
 One pybullet client per env instance (DIRECT mode, no GUI), created at the first ``reset`` and
 released by ``close``; the URDF is loaded once per client and every reset restores a saved,
