@@ -54,7 +54,7 @@ STEPPING_LIFT = 0.4  # rad, the lift of every member in its swing half before L
 Setting = tuple[float, float, float]
 
 
-def trot(obs: np.ndarray, setting: Setting, env: MinitaurEnv) -> np.ndarray:
+def trot(setting: Setting, env: MinitaurEnv) -> np.ndarray:
     """The open-loop trot ``setting``: the env's own reference gait set to it, and a zero action."""
     amplitude, stance, lift = setting
     env.reference_swing, env.reference_stance, env.reference_lift = amplitude, stance, STEPPING_LIFT + lift
@@ -62,15 +62,30 @@ def trot(obs: np.ndarray, setting: Setting, env: MinitaurEnv) -> np.ndarray:
 
 
 def episode_return(env: MinitaurEnv, setting: Setting, seed: int) -> float:
-    obs, _ = env.reset(seed=seed)
+    env.reset(seed=seed)
     total, done = 0.0, False
     while not done:
-        obs, reward, terminated, truncated, _ = env.step(trot(obs, setting, env))
+        _, reward, terminated, truncated, _ = env.step(trot(setting, env))
         total, done = total + reward, terminated or truncated
     return total
 
 
 SETTINGS: list[Setting] = list(itertools.product(AMPLITUDES, STANCE_EXTENSIONS, LIFTS))
+#: The finer grid of ``--tune-mass`` (the env's default reference came from it at 4.5 kg).
+FINE_SETTINGS: list[Setting] = list(itertools.product((0.2, 0.25, 0.3, 0.35, 0.4, 0.45),
+                                                      (0.0, 0.15, 0.25, 0.35, 0.5), (0.0, 0.1, 0.25)))
+
+
+def fine_tune(mass: float, top: int = 10) -> None:
+    """Print the ``top`` settings of the finer grid at one mass (mean over the tuning seeds)."""
+    env = MinitaurEnv()
+    env.set_hidden("base_mass", mass)
+    scored = sorted(((float(np.mean([episode_return(env, s, seed) for seed in TUNE_SEEDS])), s)
+                     for s in FINE_SETTINGS), reverse=True)
+    env.close()
+    print(f"base_mass {mass:g} kg, {len(FINE_SETTINGS)} settings x seeds {TUNE_SEEDS}; best (A, E, L):")
+    for ret, setting in scored[:top]:
+        print(f"  {setting}: return {ret:6.1f}")
 
 
 def tune(masses: np.ndarray) -> np.ndarray:
@@ -90,15 +105,15 @@ def evaluate(choose: Any, episodes: int, seed: int, **make_kw: Any) -> dict[str,
     env = make_env("nsrl/Minitaur-v0", **make_kw)
     base: MinitaurEnv = env.unwrapped  # type: ignore[assignment]
     stats: dict[str, list[float]] = {"return": [], "length": [], "speed": [], "fell": []}
-    obs, info = env.reset(seed=seed)
+    _, info = env.reset(seed=seed)
     for _ in range(episodes):
         ret, n, done = 0.0, 0, False
         while not done:
-            obs, reward, terminated, truncated, info = env.step(trot(obs, choose(info["hidden"][0]), base))
+            _, reward, terminated, truncated, info = env.step(trot(choose(info["hidden"][0]), base))
             ret, n, done = ret + float(reward), n + 1, terminated or truncated
         for key, value in zip(stats, (ret, n, info["x"] / (n * base.control_dt), terminated), strict=True):
             stats[key].append(float(value))
-        obs, info = env.reset()
+        _, info = env.reset()
     env.close()
     return {key: float(np.mean(v)) for key, v in stats.items()}
 
@@ -107,8 +122,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--tune-mass", type=float, metavar="KG",
+                    help="only search the finer grid at this mass and print the best settings")
     args = ap.parse_args()
     low, high = MinitaurEnv.HIDDEN_PARAMS["base_mass"]
+    if args.tune_mass is not None:
+        if not low <= args.tune_mass <= high:
+            ap.error(f"--tune-mass must be in [{low:g}, {high:g}] kg, got {args.tune_mass:g}")
+        fine_tune(args.tune_mass)
+        return
     masses = np.linspace(low, high, TUNE_MASSES)
     t0 = time.perf_counter()
     table = tune(masses)

@@ -1,9 +1,9 @@
 """Return of the zero action on a config's env: the floor a residual policy starts from.
 
 On ``nsrl/Minitaur-v0`` the zero action runs the env's reference trot unchanged, so this is what a
-learner gets by learning nothing. The env is the config's (hidden process included), episodes
-follow one another from ``--seed`` as in training, and the result is the mean return +- its
-standard error over ``--episodes`` episodes.
+learner gets by learning nothing. The env is the config's (hidden process included); episodes
+follow one another from one seeded reset (``--seed``, by default the config's ``train.seed``) as
+in training; the result is the mean return +- its standard error over ``--episodes`` episodes.
 
     .venv/bin/python scripts/zero_action_return.py configs/minitaur.toml --episodes 30
 """
@@ -24,14 +24,19 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("config")
     ap.add_argument("--episodes", type=int, default=30)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, help="the first reset's seed (default: the config's train.seed)")
     args = ap.parse_args()
     if args.episodes < 2:
         ap.error(f"--episodes must be at least 2, got {args.episodes}")
+    if args.seed is not None and args.seed < 0:
+        ap.error(f"--seed must be >= 0, got {args.seed}")
     try:
-        env = env_factory(load_config(args.config))()
+        cfg = load_config(args.config)
+        env = env_factory(cfg)()
     except UsageError as e:
         ap.error(str(e))
+    if args.seed is None:
+        args.seed = cfg.train.seed
     zero = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
     returns = []
     env.reset(seed=args.seed)

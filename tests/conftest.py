@@ -8,9 +8,6 @@ import pytest
 #: Small networks and an early start keep CLI runs to seconds.
 FAST = ["--set", "sac.hidden_sizes=[32, 32]", "--set", "sac.batch_size=32",
         "--set", "sac.learning_starts=100", "--threads", "1"]
-#: `nsrl tde fit` settings that make a fit take seconds (it shows the pipeline runs, not quality).
-TINY_FIT = ["--set", "gan_steps=5", "--set", "ae_steps=5", "--set", "batch_size=16", "--set", "u_dim=3",
-            "--set", "gen_hidden=[8]", "--set", "disc_hidden=[8]", "--set", "ae_hidden=[8]"]
 PENDULUM = ["--env", "Pendulum-v1", "--hidden", "m=0.5:2.0"]
 
 

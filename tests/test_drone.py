@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pybullet as pb
 import pytest
-from conftest import FAST, TINY_FIT, nsrl
+from conftest import FAST, nsrl
 from gymnasium.utils.env_checker import check_env
 
 from nsrl.cli import main
@@ -317,12 +317,3 @@ def test_tde_ogd_smoke_run(tmp_runs):
     assert (out / "tde.pt").is_file()
     assert json.loads((out / "tde_report.json").read_text())["env_steps"] == 300
 
-
-def test_cli_tde_fit_and_probe(tmp_path):
-    model = tmp_path / "tde.pt"
-    nsrl("tde", "fit", *DRONE, "--tasks", 3, "--transitions", 40, "--seed", 0, "--threads", 1,
-         "--out", model, *TINY_FIT)
-    p = nsrl("tde", "probe", model, *DRONE, "--tasks", 4, "--transitions", 20, "--seed", 1, "--threads", 1,
-             "--json")
-    result = json.loads(p.stdout)
-    assert set(result["r2_v_per_dim"]) == {"wind_x", "wind_y"} and result["test_tasks"] == 2

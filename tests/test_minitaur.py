@@ -1,14 +1,13 @@
 """The pybullet Minitaur env: API conformance, determinism, the hidden base mass, episode ends, CLI."""
 
 import csv
-import json
 import math
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import FAST, TINY_FIT, nsrl
+from conftest import FAST, nsrl
 from gymnasium.utils.env_checker import check_env
 
 from nsrl.cli import main
@@ -143,6 +142,29 @@ def test_the_reference_swing_is_what_moves_it_forward():
     assert not np.allclose(stepping.motor_targets(np.zeros(8)), trotting.motor_targets(np.zeros(8)))
 
 
+def test_the_reference_follows_the_clock_at_every_physics_step():
+    env = MinitaurEnv()
+    env.reset(seed=6)
+    env.step(np.zeros(8, dtype=np.float32))
+    targets, physics_step = [], env._physics_step
+
+    def recording(target: np.ndarray):
+        targets.append(target)
+        return physics_step(target)
+
+    env._physics_step = recording
+    a = np.linspace(-0.8, 0.8, 8).astype(np.float32)
+    obs, *_ = env.step(a)
+    assert len(targets) == env.action_repeat and env._substep == 0
+    for k, target in enumerate(targets):  # each substep's target is the action at that substep's clock
+        env.t, env._substep = 1, k
+        np.testing.assert_allclose(target, env.motor_targets(a))
+    env.t, env._substep = 2, 0
+    assert not np.allclose(targets[0], targets[-1])
+    assert obs[-2:] == pytest.approx([math.sin(env.phase()), math.cos(env.phase())], abs=1e-6)
+    env.close()
+
+
 def test_swing_action_modes():
     amplitude, offset = MinitaurEnv(), MinitaurEnv(swing_action="offset")
     for env in (amplitude, offset):
@@ -275,12 +297,3 @@ def test_cli_bad_env_keyword_is_one_line_and_writes_nothing(tmp_path):
     assert p.stderr.strip().splitlines() == ["nsrl: error: kp must be a number > 0, got -1"]
     assert not out.exists()
 
-
-def test_cli_tde_fit_and_probe(tmp_path):
-    model = tmp_path / "tde.pt"
-    nsrl("tde", "fit", *SHORT, "--tasks", 3, "--transitions", 40, "--seed", 0, "--threads", 1,
-         "--out", model, *TINY_FIT)
-    p = nsrl("tde", "probe", model, *SHORT, "--tasks", 4, "--transitions", 20, "--seed", 1, "--threads", 1,
-             "--json")
-    result = json.loads(p.stdout)
-    assert set(result["r2_v_per_dim"]) == {"base_mass"} and result["test_tasks"] == 2

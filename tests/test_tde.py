@@ -410,6 +410,18 @@ def test_cli_fit_probe_and_overwrite(tmp_path: Path) -> None:
         _cli("tde", "probe", str(out), "--env", "nsrl/Nav2D-v0", "--seed", "1")
 
 
+@pytest.mark.parametrize(("env_id", "names"), [("nsrl/Minitaur-v0", {"base_mass"}),
+                                               ("nsrl/DroneWind-v0", {"wind_x", "wind_y"})])
+def test_cli_fit_and_probe_on_the_pybullet_envs(tmp_path: Path, env_id: str, names: set[str]) -> None:
+    out, env = tmp_path / "tde.pt", ["--env", env_id, "--env-kwarg", "max_steps=50"]
+    rc, _ = _cli("tde", "fit", *env, "--tasks", "3", "--transitions", "40", "--seed", "0",
+                 "--out", str(out), *_tiny_sets())
+    rc2, text = _cli("tde", "probe", str(out), *env, "--seed", "1", "--tasks", "4", "--transitions", "20",
+                     "--json")
+    result = json.loads(text)
+    assert rc == rc2 == 0 and set(result["r2_v_per_dim"]) == names and result["test_tasks"] == 2
+
+
 def test_cli_user_errors(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="unknown TDE config key"):
         _cli("tde", "fit", "--env", "Pendulum-v1", "--hidden", "g=5:15", "--out", str(tmp_path / "x.pt"),

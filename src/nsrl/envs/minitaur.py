@@ -18,16 +18,17 @@ reach the target depend on the mass, in both directions. The speed tolerance of 
 credit at the target, none 0.2 m/s away) makes that miss cost.
 
 Why a reference gait: a trot learnt from scratch takes pybullet's Minitaur about 10^6 samples;
-nsrl's budget is a few 10^4. So, as in pybullet's trotting Minitaur, the policy adds a residual to
-a built-in open-loop trot: swing ``0.35 sin(phi)``, stance extension ``0.15 max(0, cos phi)`` and
-swing lift ``0.5 max(0, -cos phi)`` per leg, the best setting of ``benchmarks/minitaur_gap.py``'s
-family for the nominal 4.5 kg robot (the middle of the mass range), i.e. the trot an engineer
-would tune for the robot on the bench. On its own it runs at the target speed at 4.5 kg,
-overshoots it with a light base and stalls under a heavy one, so the gait that keeps the speed
-depends on the mass. The swing action scales each leg's swing amplitude (PMTG-style: the policy
-modulates a trajectory generator, as in Iscen et al.'s Minitaur work), so the best mass-aware
-gait is a constant action per mass; the extension action is a plain per-leg offset, free to
-react at any phase.
+nsrl's runs are 10^5. So the policy acts on a built-in open-loop trot: swing ``0.35 sin(phi)``,
+stance extension up to ``0.15 max(0, cos phi)`` and swing lift up to ``0.5 max(0, -cos phi)`` per
+leg, the best setting of ``benchmarks/minitaur_gap.py``'s family found for the nominal 4.5 kg
+robot (the middle of the mass range) on a finer grid: the trot an engineer would tune for the
+robot on the bench (tuned at git aef641f, whose reference was held for each control step;
+``benchmarks/minitaur_gap.py --tune-mass 4.5`` repeats the search). On its own it runs at the
+target speed near 4.5 kg, overshoots it with a light base and stalls under a heavy one, so the
+gait that keeps the speed depends on the mass. The swing action scales each leg's swing
+amplitude (as in PMTG, Iscen et al. 2018, the policy modulates a trajectory generator), so the
+best mass-aware gait is a constant action per mass; the extension action is a plain per-leg
+offset, free to react at any phase.
 
 How it got here (the README's Minitaur section has the numbers): a stepping-in-place reference
 with swing offsets (SAC did not learn to walk on it in 3x10^4 steps), then this trot with swing
@@ -308,14 +309,16 @@ class MinitaurEnv(gym.Env):
         elapsed = (self.t * self.action_repeat + self._substep) * self.physics_dt
         return self.phase0 + 2 * math.pi * self.gait_frequency * elapsed
 
-    def reference(self) -> tuple[np.ndarray, np.ndarray]:
+    def reference(self, leg_phase: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The reference trot at the current gait phase: per-leg swing and extension offset (rad).
 
-        Swing ``reference_swing * sin(phi)`` with ``phi`` the leg's phase; the extension is
-        lengthened by ``reference_stance * max(0, cos phi)`` in the stance half-cycle and shortened
-        by ``reference_lift * max(0, -cos phi)`` in the swing half (the toe clears the ground).
+        Swing ``reference_swing * sin(phi)`` with ``phi`` the leg's phase (``leg_phase``, by default
+        the clock's now); the extension is lengthened by ``reference_stance * max(0, cos phi)`` in
+        the stance half-cycle and shortened by ``reference_lift * max(0, -cos phi)`` in the swing
+        half (the toe clears the ground).
         """
-        leg_phase = self.phase() + LEG_PHASE
+        if leg_phase is None:
+            leg_phase = self.phase() + LEG_PHASE
         cos = np.cos(leg_phase)
         swing = self.reference_swing * np.sin(leg_phase)
         extension = self.reference_stance * np.maximum(0.0, cos) - self.reference_lift * np.maximum(0.0, -cos)
@@ -324,9 +327,10 @@ class MinitaurEnv(gym.Env):
     def motor_targets(self, action: np.ndarray) -> np.ndarray:
         """Desired motor angles for ``action`` at the current gait phase."""
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(8), -1.0, 1.0)
-        swing, extension = self.reference()
+        leg_phase = self.phase() + LEG_PHASE
+        swing, extension = self.reference(leg_phase)
         if self.swing_action == "amplitude":  # a changes the amplitude of each leg's swing
-            swing = swing + self.swing_range * a[:4] * np.sin(self.phase() + LEG_PHASE)
+            swing = swing + self.swing_range * a[:4] * np.sin(leg_phase)
         else:  # "offset": a is added to the swing angle
             swing = swing + self.swing_range * a[:4]
         return leg_to_motor(swing, STAND_EXTENSION + extension + self.extension_range * a[4:])
@@ -339,12 +343,15 @@ class MinitaurEnv(gym.Env):
             raise UsageError(f"action must be 8 finite numbers, got {action!r}")
         start = self._base()[0]
         power = 0.0
-        for k in range(self.action_repeat):  # the reference follows the clock at every physics step
-            self._substep = k
-            q, dq, self._tau = self._physics_step(self.motor_targets(action))
-            power += float(np.abs(self._tau * dq).sum())
+        try:
+            for k in range(self.action_repeat):  # the reference follows the clock at every physics step
+                self._substep = k
+                q, dq, self._tau = self._physics_step(self.motor_targets(action))
+                power += float(np.abs(self._tau * dq).sum())
+        finally:
+            self._substep = 0
         pos, orn, _ = self._base()
-        self.t, self._substep = self.t + 1, 0
+        self.t += 1
         vx, vy = (pos[:2] - start[:2]) / self.control_dt
         power /= self.action_repeat
         track = max(0.0, 1.0 - abs(vx - self.target_speed) / self.speed_tolerance)
