@@ -155,11 +155,11 @@ def test_the_reference_follows_the_clock_at_every_physics_step():
     env._physics_step = recording
     a = np.linspace(-0.8, 0.8, 8).astype(np.float32)
     obs, *_ = env.step(a)
-    assert len(targets) == env.action_repeat and env._substep == 0
+    assert len(targets) == env.action_repeat and env._tick == 2 * env.action_repeat
     for k, target in enumerate(targets):  # each substep's target is the action at that substep's clock
-        env.t, env._substep = 1, k
+        env._tick = env.action_repeat + k
         np.testing.assert_allclose(target, env.motor_targets(a))
-    env.t, env._substep = 2, 0
+    env._tick = 2 * env.action_repeat
     assert not np.allclose(targets[0], targets[-1])
     assert obs[-2:] == pytest.approx([math.sin(env.phase()), math.cos(env.phase())], abs=1e-6)
     env.close()

@@ -207,7 +207,7 @@ class MinitaurEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-high, high)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
         self._client: int | None = None
-        self.t, self._substep, self.phase0 = 0, 0, 0.0
+        self.t, self._tick, self.phase0 = 0, 0, 0.0
 
     @staticmethod
     def _check_frame(frame_size: Any) -> tuple[int, int]:
@@ -297,7 +297,7 @@ class MinitaurEnv(gym.Env):
         self._apply_mass()
         rng = self.np_random
         # Where in the stride it starts.
-        self.t, self._substep, self.phase0 = 0, 0, float(rng.uniform(0, 2 * math.pi))
+        self.t, self._tick, self.phase0 = 0, 0, float(rng.uniform(0, 2 * math.pi))
         push = rng.uniform(-0.05, 0.05, size=2)  # a small random shove, so starts differ
         pb.resetBaseVelocity(self._robot, [push[0], push[1], 0.0], [0, 0, 0], physicsClientId=self._client)
         q, dq = self._motor_states()
@@ -305,8 +305,8 @@ class MinitaurEnv(gym.Env):
         return self._observe(q, dq), {"x": 0.0, "speed": 0.0}
 
     def phase(self) -> float:
-        """The gait clock (rad) now: at the current control step, plus the physics substeps done in it."""
-        elapsed = (self.t * self.action_repeat + self._substep) * self.physics_dt
+        """The gait clock (rad) now, after the physics steps taken since the reset."""
+        elapsed = self._tick * self.physics_dt
         return self.phase0 + 2 * math.pi * self.gait_frequency * elapsed
 
     def reference(self, leg_phase: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -343,13 +343,10 @@ class MinitaurEnv(gym.Env):
             raise UsageError(f"action must be 8 finite numbers, got {action!r}")
         start = self._base()[0]
         power = 0.0
-        try:
-            for k in range(self.action_repeat):  # the reference follows the clock at every physics step
-                self._substep = k
-                q, dq, self._tau = self._physics_step(self.motor_targets(action))
-                power += float(np.abs(self._tau * dq).sum())
-        finally:
-            self._substep = 0
+        for _ in range(self.action_repeat):  # the reference follows the clock at every physics step
+            q, dq, self._tau = self._physics_step(self.motor_targets(action))
+            self._tick += 1
+            power += float(np.abs(self._tau * dq).sum())
         pos, orn, _ = self._base()
         self.t += 1
         vx, vy = (pos[:2] - start[:2]) / self.control_dt
