@@ -8,7 +8,13 @@ sin and cos) to each hidden parameter, on episodes with the parameter drawn unif
 and scores R^2 on held-out episodes: per step, and with the prediction averaged over a window of
 ``--window`` steps (what a policy with memory could integrate).
 
+A linear probe only bounds what a network reads from below: ``--probe mlp`` fits a 2x128 ReLU
+network (the size of the Minitaur config's SAC layers) to the raw observation instead, by Adam
+on the fit episodes, which is closer to what a plain SAC policy can pick up from one observation.
+``--env-kwarg KEY=VALUE`` passes base env keywords (e.g. stiffer Minitaur motors: ``kp=30``).
+
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/hidden_in_obs.py --env nsrl/Minitaur-v0
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/hidden_in_obs.py --probe mlp --episodes 60
 """
 
 from __future__ import annotations
@@ -16,9 +22,12 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+import torch
 
+from nsrl.cli import _key_value
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
+from nsrl.errors import UsageError
 
 
 def features(obs: np.ndarray, clock: bool) -> np.ndarray:
@@ -26,6 +35,34 @@ def features(obs: np.ndarray, clock: bool) -> np.ndarray:
     if clock:  # Minitaur: the last two entries are sin and cos of the gait clock
         parts += [obs[:, :-2] * obs[:, -2:-1], obs[:, :-2] * obs[:, -1:]]
     return np.hstack([*parts, np.ones((len(obs), 1))])
+
+
+def linear_probe(x: np.ndarray, y: np.ndarray, fit: np.ndarray, clock: bool) -> np.ndarray:
+    """Least squares on :func:`features`, fitted where ``fit``; predictions where not."""
+    f = features(x, clock)
+    w = np.linalg.lstsq(f[fit], y[fit], rcond=None)[0]
+    return f[~fit] @ w
+
+
+def mlp_probe(x: np.ndarray, y: np.ndarray, fit: np.ndarray, seed: int, iters: int = 3000) -> np.ndarray:
+    """A 2x128 ReLU network on the standardised observation, fitted where ``fit``."""
+    torch.manual_seed(seed)
+    mu, sd = x[fit].mean(0), x[fit].std(0) + 1e-6
+    y_mu, y_sd = y[fit].mean(0), y[fit].std(0) + 1e-6
+    xs = torch.as_tensor((x - mu) / sd, dtype=torch.float32)
+    ys = torch.as_tensor((y - y_mu) / y_sd, dtype=torch.float32)
+    x_fit, y_fit = xs[torch.as_tensor(fit)], ys[torch.as_tensor(fit)]
+    net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], 128), torch.nn.ReLU(), torch.nn.Linear(128, 128),
+                              torch.nn.ReLU(), torch.nn.Linear(128, y.shape[1]))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    for _ in range(iters):
+        idx = torch.randint(0, len(x_fit), (256,))
+        loss = ((net(x_fit[idx]) - y_fit[idx]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        return net(xs[torch.as_tensor(~fit)]).numpy() * y_sd + y_mu
 
 
 def r2(pred: np.ndarray, y: np.ndarray) -> float:
@@ -40,10 +77,18 @@ def main() -> None:
     ap.add_argument("--window", type=int, default=25)
     ap.add_argument("--skip", type=int, default=25, help="first steps of each episode left out")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--probe", choices=("linear", "mlp"), default="linear")
+    ap.add_argument("--env-kwarg", action="append", default=[], metavar="KEY=VALUE",
+                    help="a base env keyword, repeatable")
     args = ap.parse_args()
     if args.episodes < 4 or args.window < 1 or args.skip < 0 or args.action_std < 0:
         ap.error("need --episodes >= 4, --window >= 1, --skip >= 0 and --action-std >= 0")
-    env = make_env(args.env, dynamics=0.0, reset_each_episode=True)
+    torch.set_num_threads(1)
+    try:
+        kwargs = dict(_key_value(kv, "--env-kwarg") for kv in args.env_kwarg)
+        env = make_env(args.env, dynamics=0.0, reset_each_episode=True, env_kwargs=kwargs)
+    except (UsageError, TypeError) as e:
+        ap.error(str(e))
     clock = isinstance(env.unwrapped, MinitaurEnv)
     rng = np.random.default_rng(args.seed)
     obs_list, hidden, episode = [], [], []
@@ -61,11 +106,13 @@ def main() -> None:
                 episode.append(e)
         env.reset()
     env.close()
-    x, y, ep = features(np.array(obs_list, dtype=np.float64), clock), np.array(hidden), np.array(episode)
+    x, y, ep = np.array(obs_list, dtype=np.float64), np.array(hidden, dtype=np.float64), np.array(episode)
     fit = ep < args.episodes * 3 // 4
-    w = np.linalg.lstsq(x[fit], y[fit], rcond=None)[0]
-    pred, truth, ep_test = x[~fit] @ w, y[~fit], ep[~fit]
-    print(f"{args.env}: {fit.sum()} fit steps, {(~fit).sum()} scored steps ({args.episodes} episodes)")
+    pred = linear_probe(x, y, fit, clock) if args.probe == "linear" else mlp_probe(x, y, fit, args.seed)
+    truth, ep_test = y[~fit], ep[~fit]
+    extra = "".join(f" {kv}" for kv in args.env_kwarg)
+    print(f"{args.env}{extra}, {args.probe} probe: {fit.sum()} fit steps, {(~fit).sum()} scored steps"
+          f" ({args.episodes} episodes)")
     for j, name in enumerate(env.hidden_names):
         windowed_pred, windowed_truth = [], []
         for e in np.unique(ep_test):  # windows within one episode only

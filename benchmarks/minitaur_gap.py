@@ -42,8 +42,10 @@ from typing import Any
 
 import numpy as np
 
+from nsrl.cli import _key_value
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
+from nsrl.errors import UsageError
 
 AMPLITUDES = (0.2, 0.3, 0.4, 0.5)  # A, rad of swing
 STANCE_EXTENSIONS = (0.0, 0.25, 0.5)  # E, rad added to a leg's extension in stance
@@ -76,9 +78,12 @@ FINE_SETTINGS: list[Setting] = list(itertools.product((0.2, 0.25, 0.3, 0.35, 0.4
                                                       (0.0, 0.15, 0.25, 0.35, 0.5), (0.0, 0.1, 0.25)))
 
 
+ENV_KWARGS: dict[str, Any] = {}  # --env-kwarg: the same for every env this script builds
+
+
 def fine_tune(mass: float, top: int = 10) -> None:
     """Print the ``top`` settings of the finer grid at one mass (mean over the tuning seeds)."""
-    env = MinitaurEnv()
+    env = MinitaurEnv(**ENV_KWARGS)
     env.set_hidden("base_mass", mass)
     scored = sorted(((float(np.mean([episode_return(env, s, seed) for seed in TUNE_SEEDS])), s)
                      for s in FINE_SETTINGS), reverse=True)
@@ -90,7 +95,7 @@ def fine_tune(mass: float, top: int = 10) -> None:
 
 def tune(masses: np.ndarray) -> np.ndarray:
     """Mean return of every setting at every tuning mass, shape (masses, settings)."""
-    env = MinitaurEnv()
+    env = MinitaurEnv(**ENV_KWARGS)
     table = np.zeros((len(masses), len(SETTINGS)))
     for i, m in enumerate(masses):
         env.set_hidden("base_mass", float(m))
@@ -102,7 +107,7 @@ def tune(masses: np.ndarray) -> np.ndarray:
 
 def evaluate(choose: Any, episodes: int, seed: int, **make_kw: Any) -> dict[str, float]:
     """Mean return, length, speed and falls of ``choose(mass) -> (A, E, L)`` over lifelong episodes."""
-    env = make_env("nsrl/Minitaur-v0", **make_kw)
+    env = make_env("nsrl/Minitaur-v0", env_kwargs=ENV_KWARGS, **make_kw)
     base: MinitaurEnv = env.unwrapped  # type: ignore[assignment]
     stats: dict[str, list[float]] = {"return": [], "length": [], "speed": [], "fell": []}
     _, info = env.reset(seed=seed)
@@ -124,7 +129,18 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tune-mass", type=float, metavar="KG",
                     help="only search the finer grid at this mass and print the best settings")
+    ap.add_argument("--env-kwarg", action="append", default=[], metavar="KEY=VALUE",
+                    help="a MinitaurEnv keyword for every env built here (e.g. kp=30), repeatable")
+    ap.add_argument("--first-scene", action="store_true",
+                    help="evaluate only the first scene (the mass drawn per episode)")
     args = ap.parse_args()
+    try:
+        ENV_KWARGS.update(_key_value(kv, "--env-kwarg") for kv in args.env_kwarg)
+        MinitaurEnv(**ENV_KWARGS).close()
+    except (UsageError, TypeError) as e:
+        ap.error(str(e))
+    if args.episodes < 1:
+        ap.error(f"--episodes must be >= 1, got {args.episodes}")
     low, high = MinitaurEnv.HIDDEN_PARAMS["base_mass"]
     if args.tune_mass is not None:
         if not low <= args.tune_mass <= high:
@@ -154,7 +170,7 @@ def main() -> None:
         f"fixed mid mass {(low + high) / 2:g} kg": {"task": [(low + high) / 2]},
     }
     print(f"{'setting':<48} {'controller':<11} {'return':>7} {'speed':>6} {'falls':>6} {'length':>7}")
-    for name, kw in scenes.items():
+    for name, kw in list(scenes.items())[: 1 if args.first_scene else None]:
         for label, choose in controllers.items():
             t0 = time.perf_counter()
             m = evaluate(choose, args.episodes, args.seed, **kw)
