@@ -8,9 +8,10 @@ sin and cos) to each hidden parameter, on episodes with the parameter drawn unif
 and scores R^2 on held-out episodes: per step, and with the prediction averaged over a window of
 ``--window`` steps (what a policy with memory could integrate).
 
-A linear probe only bounds what a network reads from below: ``--probe mlp`` fits a 2x128 ReLU
-network (the size of the Minitaur config's SAC layers) to the raw observation instead, by Adam
-on the fit episodes, which is closer to what a plain SAC policy can pick up from one observation.
+``--probe mlp`` fits a 2x128 ReLU network (the size of the Minitaur config's SAC layers) to the
+standardised observation instead, by Adam on the fit episodes: closer to what a plain SAC policy
+can pick up from one observation where the relation is far from quadratic. Neither bounds the
+other (on little data the network can score below the linear probe), so both are worth running.
 ``--env-kwarg KEY=VALUE`` passes base env keywords (e.g. stiffer Minitaur motors: ``kp=30``).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/hidden_in_obs.py --env nsrl/Minitaur-v0
@@ -24,7 +25,7 @@ import argparse
 import numpy as np
 import torch
 
-from nsrl.cli import _key_value
+from nsrl.cliargs import OneLineParser, key_values
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
 from nsrl.errors import UsageError
@@ -47,7 +48,8 @@ def linear_probe(x: np.ndarray, y: np.ndarray, fit: np.ndarray, clock: bool) -> 
 def mlp_probe(x: np.ndarray, y: np.ndarray, fit: np.ndarray, seed: int, iters: int = 3000) -> np.ndarray:
     """A 2x128 ReLU network on the standardised observation, fitted where ``fit``."""
     torch.manual_seed(seed)
-    mu, sd = x[fit].mean(0), x[fit].std(0) + 1e-6
+    mu, sd = x[fit].mean(0), x[fit].std(0)
+    sd = np.where(sd > 1e-8, sd, 1.0)  # an entry constant over the fit rows is only centred
     y_mu, y_sd = y[fit].mean(0), y[fit].std(0) + 1e-6
     xs = torch.as_tensor((x - mu) / sd, dtype=torch.float32)
     ys = torch.as_tensor((y - y_mu) / y_sd, dtype=torch.float32)
@@ -70,7 +72,8 @@ def r2(pred: np.ndarray, y: np.ndarray) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = OneLineParser(prog="hidden_in_obs.py", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--env", default="nsrl/Minitaur-v0")
     ap.add_argument("--episodes", type=int, default=24, help="three quarters fit, one quarter scores")
     ap.add_argument("--action-std", type=float, default=0.2)
@@ -81,11 +84,13 @@ def main() -> None:
     ap.add_argument("--env-kwarg", action="append", default=[], metavar="KEY=VALUE",
                     help="a base env keyword, repeatable")
     args = ap.parse_args()
-    if args.episodes < 4 or args.window < 1 or args.skip < 0 or args.action_std < 0:
-        ap.error("need --episodes >= 4, --window >= 1, --skip >= 0 and --action-std >= 0")
+    if args.episodes < 4 or args.window < 1 or args.skip < 0 or args.action_std < 0 or args.seed < 0:
+        ap.error("need --episodes >= 4, --window >= 1, --skip >= 0, --action-std >= 0 and --seed >= 0")
+    if not args.env.startswith("nsrl/"):
+        ap.error(f"--env must be an nsrl env (see `nsrl envs`), got {args.env!r}")
     torch.set_num_threads(1)
     try:
-        kwargs = dict(_key_value(kv, "--env-kwarg") for kv in args.env_kwarg)
+        kwargs = key_values(args.env_kwarg, "--env-kwarg")
         env = make_env(args.env, dynamics=0.0, reset_each_episode=True, env_kwargs=kwargs)
     except (UsageError, TypeError) as e:
         ap.error(str(e))
@@ -108,6 +113,9 @@ def main() -> None:
     env.close()
     x, y, ep = np.array(obs_list, dtype=np.float64), np.array(hidden, dtype=np.float64), np.array(episode)
     fit = ep < args.episodes * 3 // 4
+    if not fit.any() or fit.all():
+        ap.error(f"no steps left to {'fit' if not fit.any() else 'score'} after --skip {args.skip};"
+                 " lower --skip or raise --episodes")
     pred = linear_probe(x, y, fit, clock) if args.probe == "linear" else mlp_probe(x, y, fit, args.seed)
     truth, ep_test = y[~fit], ep[~fit]
     extra = "".join(f" {kv}" for kv in args.env_kwarg)

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from nsrl.cli import _key_value
+from nsrl.cliargs import OneLineParser, key_values
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
 from nsrl.errors import UsageError
@@ -124,7 +124,8 @@ def evaluate(choose: Any, episodes: int, seed: int, **make_kw: Any) -> dict[str,
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = OneLineParser(prog="minitaur_gap.py", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tune-mass", type=float, metavar="KG",
@@ -135,12 +136,17 @@ def main() -> None:
                     help="evaluate only the first scene (the mass drawn per episode)")
     args = ap.parse_args()
     try:
-        ENV_KWARGS.update(_key_value(kv, "--env-kwarg") for kv in args.env_kwarg)
+        ENV_KWARGS.update(key_values(args.env_kwarg, "--env-kwarg"))
         MinitaurEnv(**ENV_KWARGS).close()
     except (UsageError, TypeError) as e:
         ap.error(str(e))
-    if args.episodes < 1:
-        ap.error(f"--episodes must be >= 1, got {args.episodes}")
+    owned = sorted(k for k in ENV_KWARGS if k.startswith("reference_"))
+    if owned:
+        ap.error(f"--env-kwarg {owned[0]}: the trots set the reference themselves; leave it out")
+    if args.episodes < 1 or args.seed < 0:
+        ap.error(f"need --episodes >= 1 and --seed >= 0, got {args.episodes} and {args.seed}")
+    if args.first_scene and args.tune_mass is not None:
+        ap.error("--first-scene is for the full comparison; --tune-mass only searches the grid")
     low, high = MinitaurEnv.HIDDEN_PARAMS["base_mass"]
     if args.tune_mass is not None:
         if not low <= args.tune_mass <= high:

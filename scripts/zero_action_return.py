@@ -15,13 +15,15 @@ import statistics
 
 import numpy as np
 
+from nsrl.cliargs import OneLineParser
 from nsrl.errors import UsageError
 from nsrl.experiments.config import load_config
 from nsrl.experiments.runner import env_factory
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = OneLineParser(prog="zero_action_return.py", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("config")
     ap.add_argument("--episodes", type=int, default=30)
     ap.add_argument("--seed", type=int, help="the first reset's seed (default: the config's train.seed)")

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 from conftest import FAST, PENDULUM, nsrl
 
@@ -31,26 +32,11 @@ def test_return_by_hidden_bins_every_episode_of_a_run_and_of_the_zero_action(tmp
     nsrl("train", *PENDULUM, "--dynamics", "0", "--set", "env.reset_each_episode=true", "--steps", 300,
          "--seed", 0, "--out", run, "--eval-every", 300, "--eval-episodes", 1, *FAST)
     out = script("scripts/return_by_hidden.py", run, "--episodes", 5, "--bins", 3).stdout
-    assert "(sac), by m" in out
+    assert "(sac, checkpoint at step 300, reset seed" in out and out.rstrip().endswith("episodes)")
     counts = bin_counts(out)
     assert len(counts) == 3 and sum(counts) == 5  # every episode lands in one bin of [0.5, 2.0]
     zero = script("scripts/return_by_hidden.py", run, "--zero", "--episodes", 4, "--bins", 2).stdout
-    assert "zero action on Pendulum-v1, by m" in zero and sum(bin_counts(zero)) == 4
-
-
-def test_scripts_refuse_bad_input_in_one_line(tmp_path):
-    cases = [
-        ("scripts/return_by_hidden.py", [tmp_path / "nope"], "not found"),
-        ("scripts/return_by_hidden.py", [tmp_path, "--bins", 0], "--bins must be >= 1"),
-        ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp=-1"], "kp must be a number > 0"),
-        ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp"], "expected KEY=VALUE"),
-        ("benchmarks/minitaur_gap.py", ["--env-kwarg", "stiffness=3"], "unexpected keyword argument"),
-    ]
-    for path, args, message in cases:
-        p = script(path, *args, check=False)
-        assert p.returncode == 2, (path, args, p.stderr)
-        assert message in p.stderr.strip().splitlines()[-1], (path, args, p.stderr)
-    assert not any(tmp_path.iterdir())
+    assert zero.startswith("zero action on Pendulum-v1") and ", by m:" in zero and sum(bin_counts(zero)) == 4
 
 
 def load(path: str):
@@ -60,11 +46,59 @@ def load(path: str):
     return module
 
 
+class CountingEnv(gym.Env):
+    """Three steps an episode; the hidden value in force for step t is t (reset reports 0)."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,))
+
+    def reset(self, *, seed=None, options=None):
+        self.t = 0
+        return np.zeros(1, np.float32), {"hidden": np.float32([0.0])}
+
+    def step(self, action):
+        self.t += 1
+        return np.zeros(1, np.float32), 1.0, False, self.t == 3, {"hidden": np.float32([self.t])}
+
+
+def test_return_by_hidden_files_an_episode_under_the_values_it_ran_under_and_bins_the_ends():
+    rbh = load("scripts/return_by_hidden.py")
+    env = CountingEnv()
+    [(value, ret)] = rbh.play(env, rbh.ZeroAction(env), 1)
+    assert (value, ret) == (1.0, 3.0)  # steps ran under 0, 1, 2; the value reported after the last is not
+    low, high = 0.5, 2.0
+    ends = [(float(np.float32(low)), 1.0), (float(np.float32(high)), 2.0), (high + 1e-9, 3.0)]
+    assert [rbh.bin_index(v, low, high, 3) for v, _ in ends] == [0, 2, 2]
+    assert bin_counts(rbh.table("t", ends, low, high, 3)) == [1, 0, 2]
+
+
+def test_scripts_refuse_bad_input_in_one_line(tmp_path):
+    cases = [
+        ("scripts/return_by_hidden.py", [tmp_path / "nope"], "not found"),
+        ("scripts/return_by_hidden.py", [tmp_path, "--bins", 0], "--bins must be >= 1"),
+        ("scripts/return_by_hidden.py", [tmp_path, tmp_path, "--zero"], "--zero takes one run"),
+        ("scripts/return_by_hidden.py", [tmp_path, "--zero"], "holds no run"),
+        ("scripts/zero_action_return.py", [tmp_path / "nope.toml"], "not found"),
+        ("benchmarks/hidden_in_obs.py", ["--env", "Pendulum-v1"], "must be an nsrl env"),
+        ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp=-1"], "kp must be a number > 0"),
+        ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp"], "expected KEY=VALUE"),
+        ("benchmarks/minitaur_gap.py", ["--env-kwarg", "stiffness=3"], "unexpected keyword argument"),
+        ("benchmarks/minitaur_gap.py", ["--env-kwarg", "reference_lift=0.2"], "set the reference themselves"),
+        ("benchmarks/minitaur_gap.py", ["--seed", -1], "--seed >= 0"),
+    ]
+    for path, args, message in cases:
+        p = script(path, *args, check=False)
+        assert p.returncode == 2, (path, args, p.stderr)
+        lines = p.stderr.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0] and p.stdout == "", (path, args, p.stderr)
+
+
 def test_mlp_probe_reads_a_nonlinear_function_the_linear_probe_misses():
     probe = load("benchmarks/hidden_in_obs.py")
     rng = np.random.default_rng(0)
     x = rng.uniform(-1, 1, size=(3000, 4))
-    y = (np.abs(x[:, :1]) + 0.5 * np.sin(3 * x[:, 1:2])) * np.sign(x[:, 2:3])  # odd in x2: squares do not help
+    # odd in x2, so squares of the entries do not help the linear probe
+    y = (np.abs(x[:, :1]) + 0.5 * np.sin(3 * x[:, 1:2])) * np.sign(x[:, 2:3])
     fit = np.arange(3000) < 2400
     mlp = probe.r2(probe.mlp_probe(x, y, fit, seed=0)[:, 0], y[~fit, 0])
     linear = probe.r2(probe.linear_probe(x, y, fit, clock=False)[:, 0], y[~fit, 0])

@@ -5,32 +5,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+from nsrl.cliargs import key_value
 from nsrl.errors import UsageError
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, not usage + message
         raise UsageError(message)
-
-
-def _parse_value(text: str) -> Any:
-    """``--env-kwarg``/``--set`` values: a TOML literal (number, bool, list, string) or bare text."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def _key_value(text: str, flag: str) -> tuple[str, Any]:
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise UsageError(f"bad {flag} {text!r}: expected KEY=VALUE")
-    return key.strip(), _parse_value(value.strip())
 
 
 def _task(text: str) -> list[float]:
@@ -117,10 +102,10 @@ def _train_config(a: argparse.Namespace) -> Any:
                 node = node.setdefault(k, {})
             node[path[-1]] = value
     for kv in a.env_kwarg or []:
-        key, value = _key_value(kv, "--env-kwarg")
+        key, value = key_value(kv, "--env-kwarg")
         data["env"].setdefault("kwargs", {})[key] = value
     for kv in a.set or []:
-        key, value = _key_value(kv, "--set")
+        key, value = key_value(kv, "--set")
         *sections, leaf = key.split(".")
         node = data
         for s in sections:

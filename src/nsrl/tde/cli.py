@@ -12,29 +12,11 @@ import argparse
 import json
 import sys
 import time
-import tomllib
 from pathlib import Path
 from typing import Any
 
+from nsrl.cliargs import key_values
 from nsrl.errors import UsageError
-
-
-def _parse_value(text: str) -> Any:
-    """A TOML literal (number, bool, list, quoted string) or else the bare text."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def _key_values(items: list[str] | None, flag: str) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for text in items or []:
-        key, sep, value = text.partition("=")
-        if not sep or not key.strip():
-            raise UsageError(f"bad {flag} {text!r}: expected KEY=VALUE")
-        out[key.strip()] = _parse_value(value.strip())
-    return out
 
 
 def _add_env_flags(p: argparse.ArgumentParser) -> None:
@@ -72,7 +54,7 @@ def add_tde_commands(subparsers: Any) -> None:
 def _make_env(a: argparse.Namespace) -> Any:
     from nsrl.envs import make_env
 
-    return make_env(a.env, hidden=a.hidden or None, env_kwargs=_key_values(a.env_kwarg, "--env-kwarg"))
+    return make_env(a.env, hidden=a.hidden or None, env_kwargs=key_values(a.env_kwarg, "--env-kwarg"))
 
 
 def _set_threads(a: argparse.Namespace) -> None:
@@ -91,7 +73,7 @@ def cmd_fit(a: argparse.Namespace) -> int:
         raise UsageError(f"{str(a.out)!r} exists; pass --force to overwrite it")
     if a.out.exists() and a.out.is_dir():
         raise UsageError(f"--out {str(a.out)!r} is a folder, not a file")
-    values = _key_values(a.set, "--set")
+    values = key_values(a.set, "--set")
     for flag in ("tasks", "transitions"):
         if getattr(a, flag) is not None:
             values[flag] = getattr(a, flag)
@@ -102,7 +84,7 @@ def cmd_fit(a: argparse.Namespace) -> int:
     model, report = fit_tde(env, cfg, seed=a.seed)
     report["wall_s"] = time.perf_counter() - t0
     model.save(a.out, extra={"fit_config": report["config"], "env": a.env, "hidden": a.hidden,
-                             "env_kwargs": _key_values(a.env_kwarg, "--env-kwarg"), "seed": a.seed,
+                             "env_kwargs": key_values(a.env_kwarg, "--env-kwarg"), "seed": a.seed,
                              "env_steps": report["env_steps"]})
     if a.report is not None:
         a.report.parent.mkdir(parents=True, exist_ok=True)
