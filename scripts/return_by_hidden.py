@@ -22,7 +22,7 @@ import numpy as np
 from nsrl.cliargs import OneLineParser
 from nsrl.errors import UsageError
 from nsrl.experiments.config import load_config
-from nsrl.experiments.runner import EVAL_SEED_OFFSET, env_factory, load_trained
+from nsrl.experiments.runner import EVAL_SEED_OFFSET, env_factory, evaluate, load_trained
 
 
 class ZeroAction:
@@ -41,29 +41,37 @@ class ZeroAction:
         pass
 
 
+class HiddenRecorder(gym.Wrapper):
+    """Keeps the first hidden parameter's values each step of the current episode ran under.
+
+    The reset's ``info["hidden"]`` is the value the first step runs under, and each step's is the
+    value for the next one, so the value reported after an episode's last step is left out.
+    """
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self.values = [first_hidden(info)]
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if not (terminated or truncated):
+            self.values.append(first_hidden(info))
+        return obs, reward, terminated, truncated, info
+
+
 def first_hidden(info: dict[str, Any]) -> float:
     return float(np.asarray(info["hidden"], dtype=np.float64).reshape(-1)[0])
 
 
 def play(env: gym.Env, agent: Any, episodes: int) -> list[tuple[float, float]]:
-    """``(mean value of the first hidden parameter, return)`` per deterministic episode.
-
-    The reset's ``info["hidden"]`` is the value the first step runs under, and each step's is the
-    value for the next one, so the last step's value (never played in that episode) is left out.
-    """
+    """``(mean value of the first hidden parameter, return)`` per deterministic episode
+    (:func:`nsrl.experiments.runner.evaluate`, one episode at a time)."""
+    recorder = HiddenRecorder(env)
     out = []
     for _ in range(episodes):
-        obs, info = env.reset()
-        agent.begin_episode(obs, info)
-        total, seen, done = 0.0, [first_hidden(info)], False
-        while not done:
-            action = agent.act(explore=False)
-            obs, reward, terminated, truncated, info = env.step(action)
-            agent.observe(action, float(reward), obs, terminated, truncated, info, learn=False)
-            total, done = total + float(reward), terminated or truncated
-            if not done:
-                seen.append(first_hidden(info))
-        out.append((statistics.fmean(seen), total))
+        [(ret, _)] = evaluate(agent, recorder, 1)
+        out.append((statistics.fmean(recorder.values), ret))
     return out
 
 

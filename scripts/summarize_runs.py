@@ -10,19 +10,27 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import shutil
 import statistics
 import tomllib
 from collections import defaultdict
 from pathlib import Path
 
+from nsrl.cliargs import OneLineParser
 
-def summarize(run: Path) -> dict:
+
+def summarize(run: Path, window: tuple[int, int] | None = None) -> dict:
+    """Mean train and eval return over the last third of the run's steps, or over ``window``
+    (steps in ``(lo, hi]``)."""
     cfg = tomllib.loads((run / "config.toml").read_text())
     with open(run / "metrics.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     steps = cfg["train"]["steps"]
-    late = [r for r in rows if int(r["step"]) >= steps * 2 / 3]
+    if window is None:
+        late = [r for r in rows if int(r["step"]) >= steps * 2 / 3]
+    else:
+        late = [r for r in rows if window[0] < int(r["step"]) <= window[1]]
     train = [float(r["return"]) for r in late if r["phase"] == "train"]
     evals = [float(r["return"]) for r in late if r["phase"] == "eval"]
     return {
@@ -34,24 +42,39 @@ def summarize(run: Path) -> dict:
 
 
 def mean_se(xs: list[float]) -> str:
+    if any(math.isnan(x) for x in xs):
+        return "- (a run has no rows in the span)"
     if len(xs) < 2:
         return f"{xs[0]:.2f}"
     return f"{statistics.fmean(xs):.2f} ± {statistics.stdev(xs) / len(xs) ** 0.5:.2f}"
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap = OneLineParser(prog="summarize_runs.py", description=__doc__,
+                       formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("runs", type=Path, nargs="+")
     ap.add_argument("--copy-to", type=Path)
+    ap.add_argument("--window", metavar="LO:HI",
+                    help="average over steps in (LO, HI] instead of the last third")
     args = ap.parse_args()
+    window = None
+    if args.window is not None:
+        try:
+            window = tuple(int(x) for x in args.window.split(":"))
+        except ValueError:
+            window = ()
+        if len(window) != 2 or not 0 <= window[0] < window[1]:
+            ap.error(f"--window must be LO:HI with 0 <= LO < HI, got {args.window!r}")
     by_agent: dict[str, list[dict]] = defaultdict(list)
     for run in args.runs:
-        by_agent[summarize(run)["agent"]].append(summarize(run))
+        summary = summarize(run, window)
+        by_agent[summary["agent"]].append(summary)
         if args.copy_to:
             args.copy_to.mkdir(parents=True, exist_ok=True)
             shutil.copy(run / "metrics.csv", args.copy_to / f"{run.name}.csv")
             shutil.copy(run / "config.toml", args.copy_to / f"{run.name}.toml")
-    print("| agent | seeds | steps | train return, last third | eval return, last third | wall time/run |")
+    span = "last third" if window is None else f"steps {window[0]}-{window[1]}"
+    print(f"| agent | seeds | steps | train return, {span} | eval return, {span} | wall time/run |")
     print("|---|---|---|---|---|---|")
     for agent, rs in by_agent.items():
         seeds = ",".join(str(r["seed"]) for r in rs)

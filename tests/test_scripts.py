@@ -37,6 +37,10 @@ def test_return_by_hidden_bins_every_episode_of_a_run_and_of_the_zero_action(tmp
     assert len(counts) == 3 and sum(counts) == 5  # every episode lands in one bin of [0.5, 2.0]
     zero = script("scripts/return_by_hidden.py", run, "--zero", "--episodes", 4, "--bins", 2).stdout
     assert zero.startswith("zero action on Pendulum-v1") and ", by m:" in zero and sum(bin_counts(zero)) == 4
+    span = script("scripts/summarize_runs.py", run, "--window", "0:300").stdout
+    assert "train return, steps 0-300" in span and re.search(r"\| `sac` \| 0 \| 300 \| -?\d+\.\d+ \|", span)
+    empty = script("scripts/summarize_runs.py", run, "--window", "300:400").stdout
+    assert "no rows in the span" in empty
 
 
 def load(path: str):
@@ -79,6 +83,7 @@ def test_scripts_refuse_bad_input_in_one_line(tmp_path):
         ("scripts/return_by_hidden.py", [tmp_path, tmp_path, "--zero"], "--zero takes one run"),
         ("scripts/return_by_hidden.py", [tmp_path, "--zero"], "holds no run"),
         ("scripts/zero_action_return.py", [tmp_path / "nope.toml"], "not found"),
+        ("scripts/summarize_runs.py", [tmp_path, "--window", "5:3"], "--window must be LO:HI"),
         ("benchmarks/hidden_in_obs.py", ["--env", "Pendulum-v1"], "must be an nsrl env"),
         ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp=-1"], "kp must be a number > 0"),
         ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp"], "expected KEY=VALUE"),
