@@ -43,6 +43,30 @@ def test_return_by_hidden_bins_every_episode_of_a_run_and_of_the_zero_action(tmp
     assert "no rows in the span" in empty
 
 
+def fake_run(path: Path, agent: str, seed: int, train: list[float]) -> Path:
+    """A run folder with only what summarize_runs.py reads: 3 steps, train returns at steps 1-3."""
+    path.mkdir(parents=True)
+    (path / "config.toml").write_text(f'agent = "{agent}"\n[train]\nseed = {seed}\nsteps = 3\n')
+    rows = [f"{i + 1},{i},{r},1,train,{i}.0" for i, r in enumerate(train)]
+    rows.append(f"3,1,{train[-1] + 1},1,eval,3.0")
+    (path / "metrics.csv").write_text("step,episode,return,length,phase,wall_time\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def test_summarize_runs_pairs_seeds_and_takes_the_differences(tmp_path):
+    spec = [("a", 0, [0.0, 10.0, 20.0]), ("b", 0, [0.0, 0.0, 30.0]), ("a", 1, [0.0, 0.0, 10.0]),
+            ("b", 1, [0.0, 0.0, 14.0]), ("a", 2, [0.0, 0.0, 0.0])]  # seed 2: no b run, no pair
+    runs = [fake_run(tmp_path / f"{agent}{seed}", agent, seed, train) for agent, seed, train in spec]
+    out = script("scripts/summarize_runs.py", *runs, "--paired", "a:b").stdout
+    # last third of 3 steps = steps 2-3: a0 15, b0 15, a1 5, b1 7 -> differences 0 and 2: 1.00 +- 1.00
+    assert "| 0 | 15.00 | 15.00 | +0.00 | 21.00 | 31.00 | +10.00 |" in out
+    assert "| 1 | 5.00 | 7.00 | +2.00 | 11.00 | 15.00 | +4.00 |" in out
+    assert "| mean ± SE | | | 1.00 ± 1.00 | | | 7.00 ± 3.00 |" in out and "| 2 |" not in out
+    copy = tmp_path / "copy"
+    bad = script("scripts/summarize_runs.py", runs[4], "--paired", "a:b", "--copy-to", copy, check=False)
+    assert bad.returncode == 2 and "no run of agent 'b'" in bad.stderr and not copy.exists()
+
+
 def load(path: str):
     spec = importlib.util.spec_from_file_location(Path(path).stem, ROOT / path)
     module = importlib.util.module_from_spec(spec)
@@ -84,6 +108,8 @@ def test_scripts_refuse_bad_input_in_one_line(tmp_path):
         ("scripts/return_by_hidden.py", [tmp_path, "--zero"], "holds no run"),
         ("scripts/zero_action_return.py", [tmp_path / "nope.toml"], "not found"),
         ("scripts/summarize_runs.py", [tmp_path, "--window", "5:3"], "--window must be LO:HI"),
+        ("scripts/summarize_runs.py", [tmp_path, "--paired", "sac"], "--paired must be A:B"),
+        ("scripts/summarize_runs.py", [tmp_path, "--paired", "sac:sac"], "--paired must be A:B"),
         ("benchmarks/hidden_in_obs.py", ["--env", "Pendulum-v1"], "must be an nsrl env"),
         ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp=-1"], "kp must be a number > 0"),
         ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp"], "expected KEY=VALUE"),
