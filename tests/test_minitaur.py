@@ -121,11 +121,16 @@ def mean_speed(env: MinitaurEnv, mass: float, steps: int = 150) -> tuple[bool, f
     return terminated, info["x"] / (env.t * env.control_dt)
 
 
-def test_the_reference_trot_runs_forward_and_a_heavier_base_stalls_it():
-    env = MinitaurEnv()
-    (light_fell, light_speed), (heavy_fell, heavy_speed) = mean_speed(env, 1.5), mean_speed(env, 7.5)
-    assert not light_fell and light_speed > 0.3  # the same stride that carries a light base
-    assert heavy_fell or heavy_speed < 0.6 * light_speed  # collapses or stalls a heavy one
+def test_the_reference_trot_runs_forward_and_the_mass_changes_how_it_fares():
+    env = MinitaurEnv()  # the default legs (kp 15): a heavy base walks at the target speed,
+    heavy_fell, heavy_speed = mean_speed(env, 7.5)
+    assert not heavy_fell and abs(heavy_speed - env.target_speed) < 0.1
+    light_fell, _ = mean_speed(env, 1.5)
+    assert light_fell  # while the same trot bounces a light one over
+    soft = MinitaurEnv(kp=3.0, kd=0.03, reference_swing=0.35)  # configs/minitaur_soft.toml's legs:
+    (light_fell, light_speed), (heavy_fell, heavy_speed) = mean_speed(soft, 1.5), mean_speed(soft, 7.5)
+    assert not light_fell and light_speed > 0.3  # the stride that carries a light base
+    assert heavy_fell or heavy_speed < 0.6 * light_speed  # stalls a heavy one
 
 
 def test_the_reference_swing_is_what_moves_it_forward():
