@@ -5,12 +5,12 @@ clock. Per leg, with ``phi`` the leg's phase: swing ``A sin(phi)`` (rad), and an
 of ``E max(0, cos phi)`` in the stance half-cycle minus ``(0.4 + L) max(0, -cos phi)`` in the
 swing half (a stepping lift of 0.4 rad plus ``L``). That is the env's reference gait with
 ``reference_swing=A, reference_stance=E, reference_lift=0.4+L``, so each member is run exactly as
-the env's reference under a zero action (the env's default reference is the member ``(0.35, 0.15,
-0.1)``, the best one found for the middle mass on a finer grid). Why this family:
-with the env's compliant legs the stride a given swing reaches shrinks with the load, and the
-stance extension and lift trade sag against toe clearance, so the best ``(A, E, L)`` moves with
-the mass, and a miss costs in both directions (overshooting the target speed with a light base,
-stalling with a heavy one).
+the env's reference under a zero action (the env's default reference is the member ``(0.3, 0.15,
+0.1)``, the best one found for the middle mass on a finer grid, and ``(0.35, 0.15, 0.1)`` was
+the soft legs' one, ``--env-kwarg kp=3 --env-kwarg kd=0.03``). Why this family: the stride a
+given swing reaches and how much the base bounces depend on the load, and the stance extension
+and lift trade sag against toe clearance, so the best ``(A, E, L)`` moves with the mass, and a
+miss costs in both directions (overshooting or bouncing a light base, stalling a heavy one).
 
 ``(A, E, L)`` is tuned by grid search on tuning seeds, separately per mass on a grid of masses
 across the range. Then, on other seeds:
@@ -22,7 +22,7 @@ across the range. Then, on other seeds:
 - *mid-tuned*: the setting tuned for the middle of the range.
 
 They are compared where the mass is a fixed task drawn uniformly per episode; where it drifts
-within episodes as in ``configs/minitaur.toml`` (``dynamics="high", uncertainty="low"``); where it
+within episodes (``dynamics="high", uncertainty="low"``, the paper's setting); where it
 jumps to an independent value every ~100 steps (``dynamics="low", uncertainty="high"``); and at
 one fixed mid-range mass, where privileged and mid-tuned are the same controller. (The hidden
 process keeps the mass near the middle of its range, within +-1 quarter-range 68% of the time, so

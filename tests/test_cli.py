@@ -135,3 +135,19 @@ def test_python_api_trains_on_an_env_object_and_a_callable(tmp_runs):
     assert "<callable" in (run / "config.toml").read_text()
     summary = nsrl.evaluate(run, episodes=2, env=make)
     assert summary["agent"] == "oracle" and len(summary["returns"]) == 2
+
+
+def test_every_shipped_config_loads_validates_and_makes_its_env():
+    from pathlib import Path
+
+    from nsrl.experiments.config import load_config
+    from nsrl.experiments.runner import env_factory, validate
+
+    paths = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.toml"))
+    assert len(paths) >= 4
+    for path in paths:
+        cfg = load_config(path)
+        validate(cfg)
+        env = env_factory(cfg)()
+        env.reset(seed=0)
+        env.close()

@@ -302,3 +302,17 @@ def test_cli_bad_env_keyword_is_one_line_and_writes_nothing(tmp_path):
     assert p.stderr.strip().splitlines() == ["nsrl: error: kp must be a number > 0, got -1"]
     assert not out.exists()
 
+
+
+def test_the_configs_write_out_the_default_legs_and_the_soft_ones():
+    from pathlib import Path
+
+    from nsrl.experiments.config import load_config
+
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    default, soft = load_config(configs / "minitaur.toml"), load_config(configs / "minitaur_soft.toml")
+    env = MinitaurEnv()
+    assert default.env.kwargs == {"kp": env.kp, "kd": env.kd, "reference_swing": env.reference_swing}
+    assert soft.env.kwargs == {"kp": 3.0, "kd": 0.03, "reference_swing": 0.35}
+    for field in ("reset_each_episode", "dynamics", "id"):
+        assert getattr(default.env, field) == getattr(soft.env, field)
