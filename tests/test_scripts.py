@@ -67,6 +67,18 @@ def test_summarize_runs_pairs_seeds_and_takes_the_differences(tmp_path):
     assert bad.returncode == 2 and "no run of agent 'b'" in bad.stderr and not copy.exists()
 
 
+def pairing_r2(out: str) -> float:
+    return float(re.search(r"R\^2 (-?\d+\.\d+)", out).group(1))
+
+
+def test_pendulum_pairing_scores_the_cyclegan_against_the_true_dynamics():
+    args = ["--pairs", 1, "--transitions", 500, "--hidden", "g=5:15"]
+    trained = script("scripts/pendulum_pairing.py", *args, "--gan-steps", 400).stdout
+    untrained = script("scripts/pendulum_pairing.py", *args, "--gan-steps", 1).stdout
+    assert "pair 0: g 6.055 -> 13.762" in trained  # the seed's two tasks
+    assert pairing_r2(trained) > 0.8 and pairing_r2(untrained) < 0.2  # near-identity pairs nothing
+
+
 def load(path: str):
     spec = importlib.util.spec_from_file_location(Path(path).stem, ROOT / path)
     module = importlib.util.module_from_spec(spec)
@@ -110,6 +122,8 @@ def test_scripts_refuse_bad_input_in_one_line(tmp_path):
         ("scripts/summarize_runs.py", [tmp_path, "--window", "5:3"], "--window must be LO:HI"),
         ("scripts/summarize_runs.py", [tmp_path, "--paired", "sac"], "--paired must be A:B"),
         ("scripts/summarize_runs.py", [tmp_path, "--paired", "sac:sac"], "--paired must be A:B"),
+        ("scripts/pendulum_pairing.py", ["--hidden", "x=1:2"], "must name one of m, g, l"),
+        ("scripts/pendulum_pairing.py", ["--pairs", 0], "--pairs must be >= 1"),
         ("benchmarks/hidden_in_obs.py", ["--env", "Pendulum-v1"], "must be an nsrl env"),
         ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp=-1"], "kp must be a number > 0"),
         ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp"], "expected KEY=VALUE"),
