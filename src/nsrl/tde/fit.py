@@ -111,7 +111,9 @@ class TDEConfig:
     whose ``(s, a)`` has 44 dimensions: probe 0.39 at 16, 0.52 at 44, 0.63 at 64)."""
     v_dim: int | None = None
     """Size of the task embedding ``v``; ``None`` = the number of hidden parameters (the smallest
-    code that can hold them, which leaves ``v`` no room for other detail)."""
+    code that can hold them, which leaves ``v`` no room for other detail). Measured: on
+    Pendulum-v1's mass one number probes at r2_v -0.54 and 4 at 0.54-0.70 (two fit seeds), while
+    on its gravity one number probes at 0.95; the README's TDE section has the commands."""
     ae_hidden: tuple[int, ...] = (256, 256)
     """Hidden layers of the encoder's two trunks and of the decoder."""
     split_encoder: bool = True
