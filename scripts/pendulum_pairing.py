@@ -1,12 +1,12 @@
 """Are TDE's paired transitions right? A check of Algorithm 1's CycleGAN against Pendulum's known dynamics.
 
 For each of ``--pairs`` task pairs (i, j), fixed tasks of one Pendulum-v1 parameter (``m``, ``g``
-or ``l``), it collects random-policy transitions as ``nsrl tde fit`` does, trains the pair's
-CycleGAN with ``TDEConfig``'s defaults (or ``--gan-steps``), maps task i's transitions with
-``G_ij`` and compares the angular velocity it writes into ``s'`` with the one Pendulum's equations
-give for the same ``(s, a)`` under task j. It prints per pair the spread of the true change, the
-spread of the generator's change, and the R^2 of the generator's change against the true one
-(1 = the pair is exactly "the same transition under the other task").
+or ``l``), it collects random-policy transitions and trains the pairs' CycleGANs as ``nsrl tde
+fit`` does (``nsrl.tde.fit.paired_transitions``, ``TDEConfig``'s defaults or ``--gan-steps``),
+then compares the angular velocity each pair ``G_ij(tau)`` writes into ``s'`` with the one
+Pendulum's equations give for the same ``(s, a)`` under task j. It prints per pair the spread of
+the true change, the spread of the generator's change, and the R^2 of the generator's change
+against the true one (1 = the pair is exactly "the same transition under the other task").
 
     OMP_NUM_THREADS=1 .venv/bin/python scripts/pendulum_pairing.py --hidden m=0.5:2.0
 """
@@ -20,9 +20,10 @@ import torch
 
 from nsrl.cliargs import OneLineParser
 from nsrl.envs import make_env
+from nsrl.envs.hidden import HiddenParam, parse_hidden_spec
 from nsrl.errors import UsageError
 from nsrl.tde.data import collect_task_data
-from nsrl.tde.fit import TDEConfig, _LossLog, _map_all, new_model, train_cyclegan
+from nsrl.tde.fit import PhaseProgress, TDEConfig, new_model, paired_transitions
 
 NOMINAL = {"m": 1.0, "g": 10.0, "l": 1.0}  # Pendulum-v1's defaults
 DT, MAX_SPEED = 0.05, 8.0
@@ -38,17 +39,14 @@ def next_speed(tau_MT: np.ndarray, params: dict[str, float]) -> np.ndarray:
     return np.clip(thdot + accel * DT, -MAX_SPEED, MAX_SPEED)
 
 
-def parse_hidden(spec: str) -> tuple[str, float, float]:
-    name, _, bounds = spec.partition("=")
-    try:
-        low, high = (float(x) for x in bounds.split(":"))
-    except ValueError:
-        raise UsageError(f"--hidden must be NAME=LOW:HIGH, got {spec!r}") from None
-    if name not in NOMINAL:
-        raise UsageError(f"--hidden must name one of {', '.join(NOMINAL)}, got {name!r}")
-    if not 0 < low < high:
-        raise UsageError(f"--hidden bounds must satisfy 0 < LOW < HIGH, got {spec!r}")
-    return name, low, high
+def parse_hidden(spec: str) -> HiddenParam:
+    """``--hidden`` as ``nsrl train`` reads it, limited to Pendulum's positive physical constants."""
+    param = parse_hidden_spec(spec)
+    if param.name not in NOMINAL:
+        raise UsageError(f"--hidden must name one of {', '.join(NOMINAL)}, got {param.name!r}")
+    if param.low <= 0:
+        raise UsageError(f"--hidden bounds must be > 0 for Pendulum's {param.name}, got {spec!r}")
+    return param
 
 
 def main() -> None:
@@ -61,7 +59,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     try:
-        name, low, high = parse_hidden(args.hidden)
+        param = parse_hidden(args.hidden)
     except UsageError as e:
         ap.error(str(e))
     for flag, value, least in (("--pairs", args.pairs, 1), ("--transitions", args.transitions, 2),
@@ -69,23 +67,25 @@ def main() -> None:
         if value < least:
             ap.error(f"{flag} must be >= {least}, got {value}")
     torch.manual_seed(args.seed)
-    env = make_env("Pendulum-v1", hidden=[f"{name}={low}:{high}"])
+    name = param.name
+    env = make_env("Pendulum-v1", hidden=[args.hidden])
     data = collect_task_data(env, 2 * args.pairs, args.transitions, seed=args.seed)
     cfg = TDEConfig(gan_steps=args.gan_steps)
     model = new_model(data, cfg)
     with torch.no_grad():
         x_NMT = model.normalizer(torch.from_numpy(data.tau_NMT))
-    rng = np.random.default_rng([args.seed, 0xF17])
-    keep = data.obs_dim + data.act_dim
-    tasks = data.tasks_NH[:, 0]
-    print(f"Pendulum-v1, {name} in [{low:g}, {high:g}], {args.transitions} transitions per task, "
+    pairs = [(2 * k, 2 * k + 1) for k in range(args.pairs)]
+    keep = data.obs_dim + data.act_dim  # TDEConfig.gen_keeps_sa: the generators rewrite (r, s') only
+    buffer = paired_transitions(x_NMT, pairs, keep, cfg, np.random.default_rng([args.seed, 0xF17]), {},
+                                PhaseProgress(enabled=False))
+    with torch.no_grad():
+        paired_NT = model.normalizer.inverse(buffer.paired_NT).numpy()
+    m, tasks = args.transitions, data.tasks_NH[:, 0]
+    print(f"Pendulum-v1, {name} in [{param.low:g}, {param.high:g}], {m} transitions per task, "
           f"{args.gan_steps} CycleGAN steps per pair, seed {args.seed}")
-    for k in range(args.pairs):
-        i, j = 2 * k, 2 * k + 1
-        g_ij, _ = train_cyclegan(x_NMT[i], x_NMT[j], keep, cfg, rng, _LossLog({}, "gan", 50), lambda *a: None)
-        with torch.no_grad():
-            fake_MT = model.normalizer.inverse(_map_all(g_ij, x_NMT[i])).numpy()
+    for k, (i, j) in enumerate(pairs):
         tau_MT = data.tau_NMT[i]
+        fake_MT = paired_NT[2 * k * m : (2 * k + 1) * m]  # the buffer holds G_ij(task i), then G_ji(task j)
         own = next_speed(tau_MT, {**NOMINAL, name: float(tasks[i])})
         if not np.allclose(own, tau_MT[:, -1], atol=1e-3):  # the equations above are Pendulum's
             raise SystemExit(f"pendulum_pairing.py: Pendulum-v1's dynamics differ from this script's "
@@ -95,7 +95,6 @@ def main() -> None:
         r2 = 1 - np.mean((gen_change - true_change) ** 2) / np.var(true_change)
         print(f"  pair {k}: {name} {tasks[i]:.3f} -> {tasks[j]:.3f}: true change of thdot' std "
               f"{true_change.std():.3f}, generator's {gen_change.std():.3f}, R^2 {r2:.3f}")
-
 
 if __name__ == "__main__":
     main()

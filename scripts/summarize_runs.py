@@ -3,7 +3,8 @@
     python scripts/summarize_runs.py runs/nav2d_hu/*-s* --copy-to results/nav2d_sac_vs_oracle
 
 Per agent: seeds, mean train-episode return over the last 1/3 of the steps (mean +- standard error
-over seeds), mean deterministic-eval return over the same span, and wall time per run.
+over seeds), mean deterministic-eval return over the same span, wall time per run, and the mean
+length of the span's train episodes (below the env's limit where episodes end early, e.g. falls).
 ``--paired sac:oracle`` adds a table of the per-seed differences (oracle - sac; seed s of two
 agents trained from one config sees the same hidden sequence), with their mean +- standard error.
 """
@@ -35,10 +36,12 @@ def summarize(run: Path, window: tuple[int, int] | None = None) -> dict:
         late = [r for r in rows if window[0] < int(r["step"]) <= window[1]]
     train = [float(r["return"]) for r in late if r["phase"] == "train"]
     evals = [float(r["return"]) for r in late if r["phase"] == "eval"]
+    lengths = [float(r["length"]) for r in late if r["phase"] == "train"]
     return {
         "agent": cfg["agent"], "seed": cfg["train"]["seed"], "steps": steps,
         "train": statistics.fmean(train) if train else float("nan"),
         "eval": statistics.fmean(evals) if evals else float("nan"),
+        "length": statistics.fmean(lengths) if lengths else float("nan"),
         "wall": float(rows[-1]["wall_time"]) if rows else 0.0,
     }
 
@@ -108,13 +111,15 @@ def main() -> None:
             shutil.copy(run / "metrics.csv", args.copy_to / f"{run.name}.csv")
             shutil.copy(run / "config.toml", args.copy_to / f"{run.name}.toml")
     span = "last third" if window is None else f"steps {window[0]}-{window[1]}"
-    print(f"| agent | seeds | steps | train return, {span} | eval return, {span} | wall time/run |")
-    print("|---|---|---|---|---|---|")
+    print(f"| agent | seeds | steps | train return, {span} | eval return, {span} | wall time/run | "
+          "train episode length |")
+    print("|---|---|---|---|---|---|---|")
     for agent, rs in by_agent.items():
         seeds = ",".join(str(r["seed"]) for r in rs)
         walls = statistics.fmean(r["wall"] for r in rs)
         print(f"| `{agent}` | {seeds} | {rs[0]['steps']} | {mean_se([r['train'] for r in rs])} | "
-              f"{mean_se([r['eval'] for r in rs])} | {walls / 60:.0f} min |")
+              f"{mean_se([r['eval'] for r in rs])} | {walls / 60:.0f} min | "
+              f"{mean_se([r['length'] for r in rs])} |")
     if pair is not None:
         print()
         print("\n".join(paired_table(by_agent, *pair)))

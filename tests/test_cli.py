@@ -2,11 +2,14 @@
 
 import csv
 import json
+from pathlib import Path
 
 import pytest
 from conftest import FAST, PENDULUM, nsrl
 
 from nsrl.cli import main
+from nsrl.experiments.config import load_config
+from nsrl.experiments.runner import env_factory, validate
 
 
 def rows(run):
@@ -138,11 +141,6 @@ def test_python_api_trains_on_an_env_object_and_a_callable(tmp_runs):
 
 
 def test_every_shipped_config_loads_validates_and_makes_its_env():
-    from pathlib import Path
-
-    from nsrl.experiments.config import load_config
-    from nsrl.experiments.runner import env_factory, validate
-
     paths = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.toml"))
     assert len(paths) >= 4
     for path in paths:

@@ -3,6 +3,7 @@
 import csv
 import math
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -14,6 +15,7 @@ from nsrl.cli import main
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import LEG_PHASE, SWING_SIGN, MinitaurEnv, leg_to_motor, pb
 from nsrl.errors import UsageError
+from nsrl.experiments.config import load_config
 
 SHORT = ["--env", "nsrl/Minitaur-v0", "--env-kwarg", "max_steps=50"]
 
@@ -303,12 +305,7 @@ def test_cli_bad_env_keyword_is_one_line_and_writes_nothing(tmp_path):
     assert not out.exists()
 
 
-
 def test_the_configs_write_out_the_default_legs_and_the_soft_ones():
-    from pathlib import Path
-
-    from nsrl.experiments.config import load_config
-
     configs = Path(__file__).resolve().parents[1] / "configs"
     default, soft = load_config(configs / "minitaur.toml"), load_config(configs / "minitaur_soft.toml")
     env = MinitaurEnv()

@@ -62,6 +62,7 @@ def test_summarize_runs_pairs_seeds_and_takes_the_differences(tmp_path):
     assert "| 0 | 15.00 | 15.00 | +0.00 | 21.00 | 31.00 | +10.00 |" in out
     assert "| 1 | 5.00 | 7.00 | +2.00 | 11.00 | 15.00 | +4.00 |" in out
     assert "| mean ± SE | | | 1.00 ± 1.00 | | | 7.00 ± 3.00 |" in out and "| 2 |" not in out
+    assert re.search(r"\| `a` \| 0,1,2 \| 3 \| .* \| 1\.00 ± 0\.00 \|", out)  # train episodes 1 step long
     copy = tmp_path / "copy"
     bad = script("scripts/summarize_runs.py", runs[4], "--paired", "a:b", "--copy-to", copy, check=False)
     assert bad.returncode == 2 and "no run of agent 'b'" in bad.stderr and not copy.exists()
