@@ -18,7 +18,7 @@ import time
 
 import torch
 
-from nsrl.agents import AgentBuild, EnvSpec, make_agent
+from nsrl.agents import AgentBuild, SpaceSpec, make_agent
 from nsrl.experiments.config import RunConfig
 from nsrl.experiments.runner import env_factory
 
@@ -37,7 +37,7 @@ class Stepper:
         cfg.tde.fit.gan_steps, cfg.tde.fit.ae_steps = 20, 20
         make = env_factory(cfg)
         self.env = make()
-        self.agent = make_agent(agent_name, AgentBuild(EnvSpec.from_env(self.env), cfg, 0, make))
+        self.agent = make_agent(agent_name, AgentBuild(SpaceSpec.from_env(self.env), cfg, 0, make))
         obs, info = self.env.reset(seed=0)
         self.agent.begin_episode(obs, info)
         self.run(learning_starts)

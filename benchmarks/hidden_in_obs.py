@@ -25,7 +25,7 @@ import argparse
 import numpy as np
 import torch
 
-from nsrl.cliargs import OneLineParser, key_values
+from nsrl.cli.args import OneLineParser, key_values
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
 from nsrl.errors import UsageError

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from nsrl.cliargs import OneLineParser, key_values
+from nsrl.cli.args import OneLineParser, key_values
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
 from nsrl.errors import UsageError

@@ -26,7 +26,7 @@ import torch
 from common import timed_steps
 
 import nsrl
-from nsrl.agents import EnvSpec, SACAgent, SACConfig
+from nsrl.agents import SACAgent, SACConfig, SpaceSpec
 from nsrl.envs import make_env
 
 LEARNING_STARTS = 1000
@@ -46,7 +46,7 @@ def nsrl_sps(env_id: str, steps: int, threads: int, precision: str, parallel: bo
     torch.manual_seed(0)
     env = make(env_id)
     cfg = SACConfig(learning_starts=LEARNING_STARTS, parallel_update=parallel)
-    agent = SACAgent(EnvSpec.from_env(env), cfg, 0)
+    agent = SACAgent(SpaceSpec.from_env(env), cfg, 0)
     return steps / timed_steps(agent, env, LEARNING_STARTS, steps)
 
 

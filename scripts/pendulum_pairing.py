@@ -18,7 +18,7 @@ import argparse
 import numpy as np
 import torch
 
-from nsrl.cliargs import OneLineParser
+from nsrl.cli.args import OneLineParser
 from nsrl.envs import make_env
 from nsrl.envs.hidden import HiddenParam, parse_hidden_spec
 from nsrl.errors import UsageError

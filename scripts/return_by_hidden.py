@@ -19,7 +19,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from nsrl.cliargs import OneLineParser
+from nsrl.cli.args import OneLineParser
 from nsrl.errors import UsageError
 from nsrl.experiments.config import load_config
 from nsrl.experiments.runner import EVAL_SEED_OFFSET, env_factory, evaluate, load_trained

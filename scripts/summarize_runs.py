@@ -20,7 +20,7 @@ import tomllib
 from collections import defaultdict
 from pathlib import Path
 
-from nsrl.cliargs import OneLineParser
+from nsrl.cli.args import OneLineParser
 
 
 def summarize(run: Path, window: tuple[int, int] | None = None) -> dict:

@@ -15,7 +15,7 @@ import statistics
 
 import numpy as np
 
-from nsrl.cliargs import OneLineParser
+from nsrl.cli.args import OneLineParser
 from nsrl.errors import UsageError
 from nsrl.experiments.config import load_config
 from nsrl.experiments.runner import env_factory

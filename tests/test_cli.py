@@ -39,6 +39,16 @@ def test_train_eval_plot_round_trip(tmp_runs):
     assert png.stat().st_size > 1000
 
 
+def test_gymnasium_env_without_hidden_trains_as_a_stationary_task(tmp_runs):
+    # Where a user comparing with SB3 starts: no --hidden, plain SAC.
+    out = tmp_runs / "run"
+    nsrl("train", "--env", "Pendulum-v1", "--agent", "sac", "--steps", 400, "--out", out, *FAST)
+    assert [int(x["step"]) for x in rows(out)] == [200, 400]
+    assert load_config(out / "config.toml").env.hidden == []
+    summary = json.loads(nsrl("eval", out, "--episodes", 1).stdout)
+    assert summary["checkpoint_step"] == 400
+
+
 def test_envs_lists_nav2d_and_presets():
     out = nsrl("envs").stdout
     assert "nsrl/Nav2D-v0" in out and "current_x" in out and "--uncertainty presets" in out
@@ -62,7 +72,9 @@ BAD = [
     (["train", "--env", "Pendulum-v1", "--hidden", "m=2:1"], "empty range"),
     (["train", "--env", "Pendulum-v1", "--hidden", "nosuch=0:1"], "no attribute"),
     (["train", "--env", "Pendulum-v1", "--hidden", "m"], "NAME=LOW:HIGH"),
-    (["train", "--env", "Pendulum-v1"], "needs at least one --hidden"),
+    (["train", "--env", "Pendulum-v1", "--agent", "oracle"], "this env has none"),
+    (["train", "--env", "Pendulum-v1", "--agent", "tde-ogd"], "this env has none"),
+    (["train", "--env", "Pendulum-v1", "--agent", "te-ogd"], "this env has none"),
     (["train", *PENDULUM, "--dynamics", "often"], "bad dynamics"),
     (["train", *PENDULUM, "--uncertainty", "2"], "must be in [0, 1]"),
     (["train", *PENDULUM, "--task", "1,x"], "bad --task"),

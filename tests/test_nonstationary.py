@@ -93,7 +93,6 @@ def test_state_dict_round_trip_continues_identically():
         (["nosuch=0:1"], "no attribute 'nosuch'"),
         (["m=2:1"], "empty range"),
         (["m"], "NAME=LOW:HIGH"),
-        ([], "needs at least one --hidden"),
         (["render_mode=0:1"], "not a number"),
     ],
 )
@@ -113,3 +112,18 @@ def test_gym_make_of_an_nsrl_id_passes_process_kwargs():
     env = gym.make("nsrl/Nav2D-v0", uncertainty="high", dynamics=0.25)
     proc = env.get_wrapper_attr("process")
     assert proc.rho == 0.0 and proc.change_prob == 0.25
+
+
+def test_gymnasium_env_without_hidden_is_stationary():
+    env = make_env("Pendulum-v1", uncertainty="high", dynamics="high")
+    plain = gym.make("Pendulum-v1")
+    obs, info = env.reset(seed=3)
+    ref, _ = plain.reset(seed=3)
+    assert env.hidden_names == () and info["hidden"].shape == (0,)
+    np.testing.assert_array_equal(obs, ref)
+    for _ in range(30):  # the same trajectory as the plain env, and never a task change
+        a = np.array([0.7], dtype=np.float32)
+        obs, _, _, _, info = env.step(a)
+        ref, *_ = plain.step(a)
+        np.testing.assert_array_equal(obs, ref)
+        assert not info["task_changed"] and info["hidden"].shape == (0,)

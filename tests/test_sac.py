@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from nsrl.agents import EnvSpec, OracleAgent, SACAgent, SACConfig
+from nsrl.agents import OracleAgent, SACAgent, SACConfig, SpaceSpec
 from nsrl.agents.buffers import Batch, ReplayBuffer
 from nsrl.agents.networks import TanhGaussianActor, TwinQ
 from nsrl.agents.sac import SACLearner
@@ -121,7 +121,7 @@ def test_replay_buffer_wraps_and_round_trips():
 
 def test_oracle_sees_scaled_hidden_and_sac_does_not():
     env = make_env("Pendulum-v1", hidden=["m=0.5:2.0"], task=[2.0])
-    spec = EnvSpec.from_env(env)
+    spec = SpaceSpec.from_env(env)
     obs, info = env.reset(seed=0)
     sac = SACAgent(spec, SACConfig(hidden_sizes=[8]), 0)
     oracle = OracleAgent(spec, SACConfig(hidden_sizes=[8]), 0)
@@ -137,7 +137,7 @@ def test_sac_learns_pendulum():
     torch.manual_seed(0)
     torch.set_num_threads(2)
     env = make_env("Pendulum-v1", hidden=["m=1.0:1.0001"], dynamics=0.0)
-    agent = SACAgent(EnvSpec.from_env(env), SACConfig(), 0)
+    agent = SACAgent(SpaceSpec.from_env(env), SACConfig(), 0)
     obs, info = env.reset(seed=0)
     agent.begin_episode(obs, info)
     returns, ret = [], 0.0

@@ -17,10 +17,10 @@ import pytest
 import torch
 from torch import nn
 
+from nsrl.cli.tde import add_tde_commands, run_tde_command
 from nsrl.envs import HiddenParam, NonStationary
 from nsrl.errors import UsageError
 from nsrl.tde import TDEConfig, TDEModel, collect_task_data, fit_tde, probe
-from nsrl.tde.cli import add_tde_commands, run_tde_command
 from nsrl.tde.fit import choose_pairs
 from nsrl.tde.losses import (
     AEWeights,
@@ -64,11 +64,11 @@ def drift_env() -> NonStationary:
 
 
 #: Small and short: the toy's decomposition in about 15 s on one thread.
-TOY = dict(tasks=6, transitions=400, gan_steps=400, ae_steps=1200, batch_size=64, gen_hidden=(64, 64),
-           disc_hidden=(64, 64), ae_hidden=(64, 64), u_dim=8)
+TOY = dict(tasks=6, transitions=400, gan_steps=400, ae_steps=1200, batch_size=64, gen_layers=(64, 64),
+           disc_layers=(64, 64), ae_layers=(64, 64), u_dim=8)
 #: Tiny: for plumbing (files, determinism, CLI), not quality.
-TINY = dict(tasks=3, transitions=40, gan_steps=5, ae_steps=5, batch_size=16, gen_hidden=(8,),
-            disc_hidden=(8,), ae_hidden=(8,), u_dim=3, log_every=2)
+TINY = dict(tasks=3, transitions=40, gan_steps=5, ae_steps=5, batch_size=16, gen_layers=(8,),
+            disc_layers=(8,), ae_layers=(8,), u_dim=3, log_every=2)
 
 
 @pytest.fixture(autouse=True)
@@ -318,7 +318,7 @@ def test_ring_pairs_connect_all_tasks() -> None:
 
 @pytest.mark.parametrize(
     "bad", [dict(tasks=1), dict(gan_loss="wgan"), dict(sim_on="v"), dict(u_dim=0), dict(w_sim=-1.0),
-            dict(ae_hidden=()), dict(pairs=7, tasks=6), dict(gan_beta1=1.0)],
+            dict(ae_layers=()), dict(pairs=7, tasks=6), dict(gan_beta1=1.0)],
 )
 def test_config_rejects_bad_values(bad: dict[str, Any]) -> None:
     with pytest.raises(UsageError):

@@ -8,8 +8,8 @@ from conftest import PENDULUM, nsrl
 
 TINY_TDE = ["--set", "tde.fit.tasks=2", "--set", "tde.fit.transitions=150", "--set", "tde.fit.gan_steps=10",
             "--set", "tde.fit.ae_steps=20", "--set", "tde.fit.batch_size=32",
-            "--set", "tde.fit.ae_hidden=[16]", "--set", "tde.fit.gen_hidden=[16]",
-            "--set", "tde.fit.disc_hidden=[16]", "--set", "tde.fit.u_dim=4"]
+            "--set", "tde.fit.ae_layers=[16]", "--set", "tde.fit.gen_layers=[16]",
+            "--set", "tde.fit.disc_layers=[16]", "--set", "tde.fit.u_dim=4"]
 FAST = ["--set", "sac.hidden_sizes=[16, 16]", "--set", "sac.batch_size=16",
         "--set", "sac.learning_starts=100", "--threads", "1", "--set", "ogd.window=3"]
 

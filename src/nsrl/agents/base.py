@@ -1,6 +1,6 @@
 """The agent interface the runner drives, and the context strategies that variants plug in.
 
-An agent sees the env only through :class:`EnvSpec` and the gymnasium step results. What an
+An agent sees the env only through :class:`SpaceSpec` and the gymnasium step results. What an
 agent conditions its policy on besides the observation (nothing for ``sac``, the true ``v`` for
 ``oracle``, an inferred ``v`` for ``tde-ogd``, a recurrent summary for ``lstm-sac``) is a
 :class:`Context`: the runner never needs to know which.
@@ -21,8 +21,10 @@ from nsrl.errors import UsageError
 
 
 @dataclass(frozen=True)
-class EnvSpec:
-    """Shapes and bounds an agent is built for."""
+class SpaceSpec:
+    """The spaces an agent is built for: observation and action sizes, action bounds, and the names
+    and bounds of the env's hidden parameters (empty for a stationary env). Not gymnasium's
+    ``EnvSpec``, which describes how an env is registered."""
 
     obs_dim: int
     act_dim: int
@@ -33,7 +35,7 @@ class EnvSpec:
     hidden_high: np.ndarray
 
     @classmethod
-    def from_env(cls, env: gym.Env) -> EnvSpec:
+    def from_env(cls, env: gym.Env) -> SpaceSpec:
         obs_space, act_space = env.observation_space, env.action_space
         if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
             raise UsageError(f"nsrl agents need a flat Box observation space, got {obs_space}")
@@ -100,9 +102,12 @@ class NoContext(Context):
 class OracleContext(Context):
     """The true hidden parameter ``info["hidden"]`` scaled to [-1, 1] (an upper bound)."""
 
-    def __init__(self, spec: EnvSpec) -> None:
+    def __init__(self, spec: SpaceSpec) -> None:
         if not spec.hidden_names:
-            raise UsageError("the oracle needs an env with declared hidden parameters (nsrl.NonStationary)")
+            raise UsageError(
+                "agent oracle sees the hidden parameter, and this env has none; give it one"
+                " (--hidden NAME=LOW:HIGH) or use sac"
+            )
         self.dim = len(spec.hidden_names)
         self._mid = (spec.hidden_high + spec.hidden_low) / 2
         self._half = (spec.hidden_high - spec.hidden_low) / 2
@@ -175,7 +180,7 @@ class AgentBuild:
     ``run_dir`` is the run folder when there is one (artifacts such as a fitted TDE live there).
     """
 
-    spec: EnvSpec
+    spec: SpaceSpec
     config: Any
     seed: int
     make_env: Callable[[], gym.Env] | None = None

@@ -15,6 +15,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from nsrl.nn import mlp
+
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
@@ -35,12 +37,12 @@ class EnsembleLinear(nn.Module):
 
 
 class EnsembleMLP(nn.Module):
-    """``n`` MLPs with ReLU hidden layers evaluated together; input ``(B, in)`` or ``(n, B, in)``."""
+    """``n`` ReLU MLPs evaluated together; input ``(B, in)`` or ``(n, B, in)``."""
 
-    def __init__(self, n: int, in_dim: int, out_dim: int, hidden: Sequence[int]) -> None:
+    def __init__(self, n: int, in_dim: int, out_dim: int, layers: Sequence[int]) -> None:
         super().__init__()
         self.n = n
-        dims = [in_dim, *hidden, out_dim]
+        dims = [in_dim, *layers, out_dim]
         self.layers = nn.ModuleList(
             EnsembleLinear(n, a, b) for a, b in itertools.pairwise(dims)
         )
@@ -55,28 +57,20 @@ class EnsembleMLP(nn.Module):
 class TwinQ(nn.Module):
     """Two Q-functions ``Q_k(s, a)``; returns ``q_KB`` of shape ``(2, B)``."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], n: int = 2) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, layers: Sequence[int], n: int = 2) -> None:
         super().__init__()
-        self.net = EnsembleMLP(n, obs_dim + act_dim, 1, hidden)
+        self.net = EnsembleMLP(n, obs_dim + act_dim, 1, layers)
 
     def forward(self, obs_BO: torch.Tensor, act_BA: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([obs_BO, act_BA], dim=-1)).squeeze(-1)
 
 
-def mlp(in_dim: int, out_dim: int, hidden: Sequence[int]) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for a, b in zip([in_dim, *hidden], hidden, strict=False):
-        layers += [nn.Linear(a, b), nn.ReLU()]
-    layers.append(nn.Linear(hidden[-1] if hidden else in_dim, out_dim))
-    return nn.Sequential(*layers)
-
-
 class TanhGaussianActor(nn.Module):
     """A Gaussian policy squashed by tanh into [-1, 1]^A (SAC, Haarnoja et al. 2018, app. C)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int]) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, layers: Sequence[int]) -> None:
         super().__init__()
-        self.trunk = mlp(obs_dim, 2 * act_dim, hidden)
+        self.trunk = mlp(obs_dim, 2 * act_dim, layers)
         self.act_dim = act_dim
 
     def dist_params(self, obs_BO: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

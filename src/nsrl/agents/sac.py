@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from nsrl.agents.base import Agent, Context, EnvSpec, NoContext, OracleContext, register_agent
+from nsrl.agents.base import Agent, Context, NoContext, OracleContext, SpaceSpec
 from nsrl.agents.buffers import Batch, ReplayBuffer
 from nsrl.agents.networks import TanhGaussianActor, TwinQ
 from nsrl.agents.sac_losses import actor_loss, alpha_loss, critic_loss, soft_target
@@ -172,7 +172,7 @@ class SACAgent(Agent):
 
     def __init__(
         self,
-        spec: EnvSpec,
+        spec: SpaceSpec,
         cfg: SACConfig,
         seed: int,
         context: Context | None = None,
@@ -273,9 +273,6 @@ class OracleAgent(SACAgent):
 
     name = "oracle"
 
-    def __init__(self, spec: EnvSpec, cfg: SACConfig, seed: int) -> None:
+    def __init__(self, spec: SpaceSpec, cfg: SACConfig, seed: int) -> None:
         super().__init__(spec, cfg, seed, context=OracleContext(spec))
 
-
-register_agent("sac", lambda b: SACAgent(b.spec, b.config.sac, b.seed))
-register_agent("oracle", lambda b: OracleAgent(b.spec, b.config.sac, b.seed))

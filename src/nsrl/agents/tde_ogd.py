@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from nsrl.agents.base import AgentBuild, Context, register_agent
+from nsrl.agents.base import AgentBuild, Context
 from nsrl.agents.sac import OptimizerFactory, SACAgent, adam
 from nsrl.errors import UsageError
 from nsrl.optim.flat import FlatAdam
@@ -114,6 +114,11 @@ class TDEAgent(SACAgent):
     """SAC on ``(s, v)`` with ``v`` from a TDE; optionally sliding-window OGD on its gradients."""
 
     def __init__(self, b: AgentBuild, name: str, cyclegan: bool, ogd: bool) -> None:
+        if not b.spec.hidden_names:
+            raise UsageError(
+                f"agent {name} infers a hidden parameter, and this env has none; give it one"
+                " (--hidden NAME=LOW:HIGH) or use sac"
+            )
         cfg = b.config
         fit_cfg = cfg.tde.fit if cyclegan else replace(cfg.tde.fit, cyclegan=False)
         model, self.tde_report = obtain_tde(b, fit_cfg, cfg.tde.file)
@@ -131,7 +136,3 @@ class TDEAgent(SACAgent):
         report = {k: v for k, v in self.tde_report.items() if k != "losses"}
         (run_dir / TDE_REPORT).write_text(json.dumps(report, indent=2, default=str))
 
-
-register_agent("tde-ogd", lambda b: TDEAgent(b, "tde-ogd", cyclegan=True, ogd=True))
-register_agent("tde", lambda b: TDEAgent(b, "tde", cyclegan=True, ogd=False))
-register_agent("te-ogd", lambda b: TDEAgent(b, "te-ogd", cyclegan=False, ogd=True))

@@ -45,8 +45,8 @@ import gymnasium as gym
 import numpy as np
 
 from nsrl.envs.bullet import import_pybullet
+from nsrl.envs.common import check_number, check_range, fill_circle
 from nsrl.envs.hidden import checked_hidden_value
-from nsrl.envs.nav2d import _check_number, _check_range, _fill_circle
 from nsrl.errors import UsageError
 
 pb = import_pybullet()
@@ -249,13 +249,13 @@ class DroneWindEnv(gym.Env):
     def _check_args(self, args: dict[str, Any]) -> None:
         """Validate and store the constructor's arguments (one-line UsageErrors)."""
         for name in ("max_steps", "num_rays", "frame_size"):
-            setattr(self, name, _check_number(name, args[name], integer=True))
+            setattr(self, name, check_number(name, args[name], integer=True))
         for name in ("num_obstacles", "num_moving"):
-            setattr(self, name, _check_number(name, args[name], integer=True, zero_ok=True))
+            setattr(self, name, check_number(name, args[name], integer=True, zero_ok=True))
         for name in ("arena_size", "ceiling", "goal_radius", "lidar_range", "max_accel", "drag", "dt"):
-            setattr(self, name, _check_number(name, args[name]))
+            setattr(self, name, check_number(name, args[name]))
         for name in ("response_time", "goal_bonus", "collision_penalty"):
-            setattr(self, name, _check_number(name, args[name], zero_ok=True))
+            setattr(self, name, check_number(name, args[name], zero_ok=True))
         if self.num_moving > self.num_obstacles:
             raise UsageError(f"num_moving={self.num_moving} exceeds num_obstacles={self.num_obstacles}")
         if self.max_accel >= GRAVITY:
@@ -263,12 +263,12 @@ class DroneWindEnv(gym.Env):
         if self.arena_size <= 2 * (START_CLEARANCE + 1.0) or self.ceiling <= 4 * DRONE_RADIUS:
             raise UsageError(f"arena_size={self.arena_size:g} x ceiling={self.ceiling:g} is too small")
         s, c, r = self.arena_size, self.ceiling, DRONE_RADIUS
-        self.obstacle_size = _check_range("obstacle_size", args["obstacle_size"], 0.05, s / 4)
-        self.obstacle_height = _check_range("obstacle_height", args["obstacle_height"], 0.1, c)
-        self.obstacle_speed = _check_range("obstacle_speed", args["obstacle_speed"], 0.0, math.inf)
-        self.start_altitude = _check_range("start_altitude", args["start_altitude"], 2 * r, c - 2 * r)
-        self.goal_altitude = _check_range("goal_altitude", args["goal_altitude"], 2 * r, c - 2 * r)
-        self.goal_distance = _check_range("goal_distance", args["goal_distance"], 0.0, s / 2 - GOAL_CLEARANCE)
+        self.obstacle_size = check_range("obstacle_size", args["obstacle_size"], 0.05, s / 4)
+        self.obstacle_height = check_range("obstacle_height", args["obstacle_height"], 0.1, c)
+        self.obstacle_speed = check_range("obstacle_speed", args["obstacle_speed"], 0.0, math.inf)
+        self.start_altitude = check_range("start_altitude", args["start_altitude"], 2 * r, c - 2 * r)
+        self.goal_altitude = check_range("goal_altitude", args["goal_altitude"], 2 * r, c - 2 * r)
+        self.goal_distance = check_range("goal_distance", args["goal_distance"], 0.0, s / 2 - GOAL_CLEARANCE)
 
     def _build_course(self) -> None:
         """Pillar slots (alternating cylinders and boxes, sizes spread over the range) in pybullet."""
@@ -471,13 +471,13 @@ class DroneWindEnv(gym.Env):
             shade = int(200 - 140 * self.obs_top[i] / self.ceiling)
             self._draw_pillar(img, i, scale, (shade, shade, shade + 15))
         gx, gy = self.goal[0] * scale, (s - self.goal[1]) * scale
-        _fill_circle(img, gx, gy, self.goal_radius * scale, (60, 170, 60))
+        fill_circle(img, gx, gy, self.goal_radius * scale, (60, 170, 60))
         for frac, ray in zip(self._lidar, self.rays, strict=True):
             if frac < 1.0 and abs(ray[2]) < 1e-9:  # the horizontal ring
                 hit = self.pos + frac * ray
-                _fill_circle(img, hit[0] * scale, (s - hit[1]) * scale, 1.5, (90, 90, 90))
+                fill_circle(img, hit[0] * scale, (s - hit[1]) * scale, 1.5, (90, 90, 90))
         grow = 1.0 + self.pos[2] / self.ceiling
-        _fill_circle(img, self.pos[0] * scale, (s - self.pos[1]) * scale,
+        fill_circle(img, self.pos[0] * scale, (s - self.pos[1]) * scale,
                      max(DRONE_RADIUS * scale * grow, 3.0), (40, 80, 200))
         img[[0, -1], :n] = 40
         img[:, [0, n - 1]] = 40
@@ -491,7 +491,7 @@ class DroneWindEnv(gym.Env):
         s = self.arena_size
         cx, cy = self.obs_xy[i, 0] * scale, (s - self.obs_xy[i, 1]) * scale
         if not self._boxes[i]:
-            _fill_circle(img, cx, cy, self._half[i, 0] * scale, color)
+            fill_circle(img, cx, cy, self._half[i, 0] * scale, color)
             return
         r, n = self._reach[i] * scale, img.shape[0]
         x0, x1 = max(int(cx - r), 0), min(int(cx + r) + 2, n)

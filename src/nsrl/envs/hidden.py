@@ -99,7 +99,8 @@ class HiddenProcess:
         mu: mean per parameter; defaults to the middle of each range.
 
     The initial value is drawn uniformly within the bounds (so different seeds give different
-    tasks); :meth:`fix` pins the process to one value for good (a fixed task).
+    tasks); :meth:`fix` pins the process to one value for good (a fixed task). With no parameters
+    the process is empty: ``v`` has length 0 and never changes (a stationary env).
 
     Example:
         >>> p = HiddenProcess([HiddenParam("g", 8.0, 12.0)], change_prob=0.1, autocorrelation=0.5)
@@ -116,8 +117,6 @@ class HiddenProcess:
         sigma: Sequence[float] | None = None,
         mu: Sequence[float] | None = None,
     ) -> None:
-        if not params:
-            raise UsageError("a hidden process needs at least one hidden parameter")
         names = [p.name for p in params]
         if len(set(names)) != len(names):
             raise UsageError(f"hidden parameter names repeat: {names}")
@@ -179,7 +178,7 @@ class HiddenProcess:
         """
         coin = rng.random()
         eps = rng.standard_normal(self.dim)
-        if self.fixed is not None or coin >= self.change_prob:
+        if self.fixed is not None or coin >= self.change_prob or not self.params:
             return False
         new = self.mu + self.rho * (self.value - self.mu) + math.sqrt(1 - self.rho**2) * self.sigma * eps
         self.value = np.clip(new, self.low, self.high)

@@ -30,6 +30,7 @@ import gymnasium as gym
 import numpy as np
 from Box2D import b2
 
+from nsrl.envs.common import check_number, check_range, fill_circle
 from nsrl.envs.hidden import checked_hidden_value
 from nsrl.errors import UsageError
 
@@ -49,36 +50,6 @@ class _ClosestHit(Box2D.b2RayCastCallback):
     def ReportFixture(self, fixture: Any, point: Any, normal: Any, fraction: float) -> float:
         self.buf[0] = fraction
         return fraction  # clip the ray here, so any later report is closer
-
-
-def _check_number(name: str, value: Any, integer: bool = False, zero_ok: bool = False) -> Any:
-    """A finite number > 0 (>= 0 with ``zero_ok``), else a UsageError that names the keyword."""
-    ok = isinstance(value, int | np.integer) if integer else isinstance(value, int | float | np.number)
-    if isinstance(value, bool) or not ok or not math.isfinite(value) or value < (0 if zero_ok else 1e-12):
-        kind = "an integer" if integer else "a number"
-        raise UsageError(f"{name} must be {kind} {'>=' if zero_ok else '>'} 0, got {value!r}")
-    return int(value) if integer else float(value)
-
-
-def _check_range(name: str, value: Any, low: float, high: float) -> tuple[float, float]:
-    """A pair ``(lo, hi)`` with ``low <= lo <= hi <= high``."""
-    try:
-        lo, hi = (float(x) for x in value)
-    except (TypeError, ValueError):
-        raise UsageError(f"{name} must be a pair (low, high), got {value!r}") from None
-    if not low <= lo <= hi <= high:
-        raise UsageError(f"{name}=({lo:g}, {hi:g}) must satisfy {low:g} <= low <= high <= {high:g}")
-    return lo, hi
-
-
-def _fill_circle(img: np.ndarray, cx: float, cy: float, r: float, color: tuple[int, int, int]) -> None:
-    """Paint a filled disc (pixel coordinates, y down) into ``img`` in place."""
-    h, w, _ = img.shape
-    x0, x1 = max(int(cx - r), 0), min(int(cx + r) + 2, w)
-    y0, y1 = max(int(cy - r), 0), min(int(cy + r) + 2, h)
-    if x0 < x1 and y0 < y1:
-        yy, xx = np.ogrid[y0:y1, x0:x1]
-        img[y0:y1, x0:x1][(xx - cx) ** 2 + (yy - cy) ** 2 <= max(r, 1.0) ** 2] = color
 
 
 class Nav2DEnv(gym.Env):
@@ -131,22 +102,22 @@ class Nav2DEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise UsageError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
-        self.max_steps = _check_number("max_steps", max_steps, integer=True)
-        self.num_obstacles = _check_number("num_obstacles", num_obstacles, integer=True, zero_ok=True)
-        self.num_nearest = _check_number("num_nearest", num_nearest, integer=True, zero_ok=True)
-        self.num_rays = _check_number("num_rays", num_rays, integer=True)
-        self.frame_size = _check_number("frame_size", frame_size, integer=True)
-        self.arena_size = _check_number("arena_size", arena_size)
-        self.obstacle_radius = _check_number("obstacle_radius", obstacle_radius)
-        self.goal_radius = _check_number("goal_radius", goal_radius)
-        self.lidar_range = _check_number("lidar_range", lidar_range)
-        self.max_speed = _check_number("max_speed", max_speed)
-        self.dt = _check_number("dt", dt)
-        self.goal_bonus = _check_number("goal_bonus", goal_bonus, zero_ok=True)
-        self.collision_penalty = _check_number("collision_penalty", collision_penalty, zero_ok=True)
-        self.obstacle_speed = _check_range("obstacle_speed", obstacle_speed, 0.0, math.inf)
+        self.max_steps = check_number("max_steps", max_steps, integer=True)
+        self.num_obstacles = check_number("num_obstacles", num_obstacles, integer=True, zero_ok=True)
+        self.num_nearest = check_number("num_nearest", num_nearest, integer=True, zero_ok=True)
+        self.num_rays = check_number("num_rays", num_rays, integer=True)
+        self.frame_size = check_number("frame_size", frame_size, integer=True)
+        self.arena_size = check_number("arena_size", arena_size)
+        self.obstacle_radius = check_number("obstacle_radius", obstacle_radius)
+        self.goal_radius = check_number("goal_radius", goal_radius)
+        self.lidar_range = check_number("lidar_range", lidar_range)
+        self.max_speed = check_number("max_speed", max_speed)
+        self.dt = check_number("dt", dt)
+        self.goal_bonus = check_number("goal_bonus", goal_bonus, zero_ok=True)
+        self.collision_penalty = check_number("collision_penalty", collision_penalty, zero_ok=True)
+        self.obstacle_speed = check_range("obstacle_speed", obstacle_speed, 0.0, math.inf)
         reach = self.arena_size / 2 - GOAL_CLEARANCE  # a goal in any direction stays in the arena
-        self.goal_distance = _check_range("goal_distance", goal_distance, 0.0, reach)
+        self.goal_distance = check_range("goal_distance", goal_distance, 0.0, reach)
         if self.obstacle_radius + 0.5 >= self.arena_size / 2:
             raise UsageError(f"obstacle_radius={obstacle_radius} does not fit the arena")
         for name, (low, high) in self.HIDDEN_PARAMS.items():
@@ -341,11 +312,11 @@ class Nav2DEnv(gym.Env):
         def px(p: np.ndarray) -> tuple[float, float]:
             return p[0] * scale, (s - p[1]) * scale
 
-        _fill_circle(img, *px(self.goal), self.goal_radius * scale, (60, 170, 60))
+        fill_circle(img, *px(self.goal), self.goal_radius * scale, (60, 170, 60))
         for p in self.obs_pos:
-            _fill_circle(img, *px(p), self.obstacle_radius * scale, (200, 60, 50))
+            fill_circle(img, *px(p), self.obstacle_radius * scale, (200, 60, 50))
         for frac, ray in zip(self.lidar(), self.rays, strict=True):
             if frac < 1.0:
-                _fill_circle(img, *px(self.pos + frac * np.array(ray)), 1.5, (110, 110, 110))
-        _fill_circle(img, *px(self.pos), max(AGENT_RADIUS * scale, 3.0), (40, 80, 200))
+                fill_circle(img, *px(self.pos + frac * np.array(ray)), 1.5, (110, 110, 110))
+        fill_circle(img, *px(self.pos), max(AGENT_RADIUS * scale, 3.0), (40, 80, 200))
         return img

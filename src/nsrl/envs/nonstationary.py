@@ -29,9 +29,14 @@ def check_attributes(env: gym.Env, params: Sequence[HiddenParam]) -> None:
                 f" (--hidden names an attribute of env.unwrapped)"
             )
         current = getattr(base, p.name)
-        if isinstance(current, bool) or not isinstance(current, int | float | np.floating):
+        if isinstance(current, bool) or not isinstance(current, int | float | np.number):
             raise UsageError(
                 f"{type(base).__name__}.{p.name} is {type(current).__name__}, not a number"
+            )
+        if isinstance(current, int | np.integer):  # the process moves v continuously
+            raise UsageError(
+                f"{type(base).__name__}.{p.name} is an integer; a hidden parameter must be a float"
+                " attribute (a custom setter can round it: nsrl.NonStationary(..., setter=...))"
             )
 
 

@@ -82,12 +82,13 @@ def resolve_hidden(
     defaults: Mapping[str, tuple[float, float]] | None,
     default_names: Sequence[str] = (),
 ) -> list[HiddenParam]:
-    """The hidden parameters to vary: the user's choice, else an nsrl env's defaults."""
+    """The hidden parameters to vary: the user's choice, else an nsrl env's defaults.
+
+    A gymnasium env with none named gets none: it trains as a stationary task.
+    """
     if not hidden:
         if defaults is None:
-            raise UsageError(
-                "a gymnasium env needs at least one --hidden NAME=LOW:HIGH (an attribute to vary)"
-            )
+            return []  # a gymnasium env with nothing named to vary: a stationary task
         return [_as_param(n, defaults) for n in default_names]
     params = [_as_param(h, defaults) for h in hidden]
     if defaults is not None:

@@ -17,7 +17,7 @@ from typing import Any
 import tomli_w
 
 from nsrl.agents.sac import SACConfig
-from nsrl.agents.tde_ogd import OGDConfig, TDEAgentConfig  # also registers tde-ogd, tde, te-ogd
+from nsrl.agents.tde_ogd import OGDConfig, TDEAgentConfig
 from nsrl.errors import UsageError
 
 
@@ -135,6 +135,8 @@ def _coerce(value: Any, typ: Any, where: str) -> Any:
 def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
     """Build dataclass ``cls`` from ``data``, rejecting unknown keys and bad types."""
     hints = typing.get_type_hints(cls)
+    renamed = getattr(cls, "RENAMED_KEYS", {})  # keys of earlier versions, read as their new names
+    data = {renamed.get(k, k): v for k, v in data.items()}
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
     if unknown:

@@ -8,6 +8,7 @@ second line, so the commit of each stretch of ``metrics.csv`` is on record.
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import platform
 import subprocess
@@ -20,15 +21,24 @@ import gymnasium
 import numpy as np
 import torch
 
-import nsrl
-
 PROVENANCE_FILE = "provenance.jsonl"
+#: The ``nsrl`` package folder (this file is ``nsrl/experiments/provenance.py``); found without
+#: importing the package face, which sits in the layer above.
+SOURCE_DIR = Path(__file__).resolve().parents[1]
+
+
+def nsrl_version() -> str | None:
+    """The installed distribution's version (None when nsrl runs from a bare source tree)."""
+    try:
+        return importlib.metadata.version("nsrl")
+    except importlib.metadata.PackageNotFoundError:
+        return None
 
 
 def _git(*args: str) -> str | None:
     """``git args`` run in nsrl's source folder; None when it is no git checkout or git fails."""
     try:
-        proc = subprocess.run(["git", *args], cwd=Path(nsrl.__file__).resolve().parent,
+        proc = subprocess.run(["git", *args], cwd=SOURCE_DIR,
                               capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return None
@@ -43,7 +53,7 @@ def provenance(event: str) -> dict[str, Any]:
         "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "git": _git("rev-parse", "HEAD"),
         "git_dirty": None if status is None else bool(status),
-        "nsrl": nsrl.__version__,
+        "nsrl": nsrl_version(),
         "torch": torch.__version__,
         "numpy": np.__version__,
         "gymnasium": gymnasium.__version__,

@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from nsrl.agents import Agent, AgentBuild, EnvSpec, make_agent
+from nsrl.agents import Agent, AgentBuild, SpaceSpec, make_agent
 from nsrl.envs.registration import make_env
 from nsrl.errors import UsageError
 from nsrl.experiments import provenance
@@ -104,7 +104,7 @@ class Run:
         self.cfg, self.out = cfg, out
         self.make = make or env_factory(cfg)
         self.env = self.make()
-        self.spec = EnvSpec.from_env(self.env)
+        self.spec = SpaceSpec.from_env(self.env)
         configure_torch(cfg)  # before the agent: a TDE agent fits its TDE while being built
         torch.manual_seed(cfg.train.seed)  # network initialisation
         # A resumed agent finds its artifacts (e.g. a fitted TDE) in the run folder.

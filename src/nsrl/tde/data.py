@@ -130,6 +130,8 @@ def collect_task_data(
     task pinned to the last one; call ``env.set_task(None)`` to free it.
     """
     ns = as_nonstationary(env)
+    if not ns.hidden_names:
+        raise UsageError("TDE needs an env with a hidden parameter; name one with --hidden NAME=LOW:HIGH")
     if n_tasks < 2:
         raise UsageError(f"TDE needs at least 2 tasks to pair, got {n_tasks}")
     if transitions < 2:

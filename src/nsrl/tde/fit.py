@@ -28,7 +28,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields
-from typing import Any, TextIO
+from typing import Any, ClassVar, TextIO
 
 import numpy as np
 import torch
@@ -101,10 +101,10 @@ class TDEConfig:
     ``False`` lets them rewrite all of ``tau`` (a plain CycleGAN): on Nav2D its generators move
     ``s`` too (state distributions differ between tasks), eq. 8 then makes ``u`` drop the state,
     and the probe fell from 0.63 to 0.35."""
-    gen_hidden: tuple[int, ...] = (128, 128)
-    """Hidden layers of each generator (a residual MLP starting at the identity)."""
-    disc_hidden: tuple[int, ...] = (128, 128)
-    """Hidden layers of each discriminator."""
+    gen_layers: tuple[int, ...] = (128, 128)
+    """Inner layer widths of each generator (a residual MLP starting at the identity)."""
+    disc_layers: tuple[int, ...] = (128, 128)
+    """Inner layer widths of each discriminator."""
     u_dim: int = 64
     """Size of the time-invariant code ``u``. It must hold what paired transitions share, at least
     ``(s, a)``; a small ``u`` leaves task-independent detail to ``v`` or unreconstructed (Nav2D,
@@ -114,8 +114,8 @@ class TDEConfig:
     code that can hold them, which leaves ``v`` no room for other detail). Measured: on
     Pendulum-v1's mass one number probes at r2_v -0.54 and 4 at 0.54-0.70 (two fit seeds), while
     on its gravity one number probes at 0.95; the README's TDE section has the commands."""
-    ae_hidden: tuple[int, ...] = (256, 256)
-    """Hidden layers of the encoder's two trunks and of the decoder."""
+    ae_layers: tuple[int, ...] = (256, 256)
+    """Inner layer widths of the encoder's two trunks and of the decoder."""
     split_encoder: bool = True
     """Separate encoder trunks for ``u`` and ``v`` (not in the paper, which only says ``enc(tau) =
     (u, v)``). With one shared trunk, eq. 8's pull on ``u`` also strips the shared features of what
@@ -167,7 +167,7 @@ class TDEConfig:
             if getattr(self, f) not in allowed:
                 choices = "|".join(allowed)
                 raise UsageError(f"TDE config {f} must be one of {choices}, got {getattr(self, f)!r}")
-        for f in ("gen_hidden", "disc_hidden", "ae_hidden"):
+        for f in ("gen_layers", "disc_layers", "ae_layers"):
             sizes = tuple(getattr(self, f))
             if not sizes or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in sizes):
                 raise UsageError(f"TDE config {f} must be a non-empty list of positive integers, got {sizes}")
@@ -193,6 +193,11 @@ class TDEConfig:
         for f in ("cyclegan", "gen_keeps_sa", "split_encoder", "delta_next"):
             if not isinstance(getattr(self, f), bool):
                 raise UsageError(f"TDE config {f} must be true or false, got {getattr(self, f)!r}")
+
+    #: Keys of earlier versions, read as their new names (config files and run folders stay loadable).
+    RENAMED_KEYS: ClassVar[dict[str, str]] = {
+        "gen_hidden": "gen_layers", "disc_hidden": "disc_layers", "ae_hidden": "ae_layers",
+    }
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -301,8 +306,8 @@ def train_cyclegan(
 ) -> tuple[Generator, Generator]:
     """Algorithm 1 step (1) for one pair: fresh ``G_ij, G_ji, D_i, D_j`` (normalised transitions)."""
     dim = x_i.shape[1]
-    g_ij, g_ji = Generator(dim, keep, cfg.gen_hidden), Generator(dim, keep, cfg.gen_hidden)
-    d_i, d_j = Discriminator(dim, cfg.disc_hidden), Discriminator(dim, cfg.disc_hidden)
+    g_ij, g_ji = Generator(dim, keep, cfg.gen_layers), Generator(dim, keep, cfg.gen_layers)
+    d_i, d_j = Discriminator(dim, cfg.disc_layers), Discriminator(dim, cfg.disc_layers)
     betas = (cfg.gan_beta1, 0.999)
     opt_g = FlatAdam([*g_ij.parameters(), *g_ji.parameters()], lr=cfg.gan_lr, betas=betas)
     opt_d = FlatAdam([*d_i.parameters(), *d_j.parameters()], lr=cfg.gan_lr, betas=betas)
@@ -443,7 +448,7 @@ def unpaired_transitions(x_NMT: torch.Tensor) -> PairedBuffer:
 def new_model(data: TaskData, cfg: TDEConfig) -> TDEModel:
     """An untrained :class:`TDEModel` for ``data``, its normaliser fitted to all of ``data``."""
     v_dim = cfg.v_dim or data.tasks_NH.shape[1]
-    model = TDEModel(data.obs_dim, data.act_dim, cfg.u_dim, v_dim, cfg.ae_hidden, data.discrete,
+    model = TDEModel(data.obs_dim, data.act_dim, cfg.u_dim, v_dim, cfg.ae_layers, data.discrete,
                      data.hidden_names, delta_next=cfg.delta_next, split_encoder=cfg.split_encoder)
     model.normalizer.fit(data.tau_NMT.reshape(-1, data.tau_NMT.shape[-1]))
     return model
@@ -488,6 +493,7 @@ def config_dict(cfg: TDEConfig) -> dict[str, Any]:
 
 def config_from_dict(values: dict[str, Any]) -> TDEConfig:
     """A :class:`TDEConfig` from a dict (unknown keys are a UsageError)."""
+    values = {TDEConfig.RENAMED_KEYS.get(k, k): v for k, v in values.items()}
     unknown = sorted(set(values) - set(TDEConfig.field_names()))
     if unknown:
         known = ", ".join(TDEConfig.field_names())

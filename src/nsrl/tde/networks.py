@@ -17,8 +17,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from nsrl.agents.networks import mlp
 from nsrl.errors import UsageError
+from nsrl.nn import mlp
 
 FILE_FORMAT = "nsrl-tde"
 FILE_VERSION = 1
@@ -84,12 +84,12 @@ class Generator(nn.Module):
     has to learn how task ``j`` differs from task ``i``.
     """
 
-    def __init__(self, dim: int, keep: int, hidden: Sequence[int]) -> None:
+    def __init__(self, dim: int, keep: int, layers: Sequence[int]) -> None:
         super().__init__()
         if not 0 <= keep < dim:
             raise ValueError(f"keep must be in [0, {dim}), got {keep}")
         self.keep = keep
-        self.net = mlp(dim, dim - keep, hidden)
+        self.net = mlp(dim, dim - keep, layers)
         last = self.net[-1]
         assert isinstance(last, nn.Linear)
         nn.init.zeros_(last.weight)
@@ -104,9 +104,9 @@ class Generator(nn.Module):
 class Discriminator(nn.Module):
     """A CycleGAN discriminator: one unbounded score per normalised transition (a logit for ``bce``)."""
 
-    def __init__(self, dim: int, hidden: Sequence[int]) -> None:
+    def __init__(self, dim: int, layers: Sequence[int]) -> None:
         super().__init__()
-        self.net = mlp(dim, 1, hidden)
+        self.net = mlp(dim, 1, layers)
 
     def forward(self, x_BT: torch.Tensor) -> torch.Tensor:
         return self.net(x_BT).squeeze(-1)
@@ -120,14 +120,14 @@ class Encoder(nn.Module):
     ``split=False`` is one trunk with both heads.
     """
 
-    def __init__(self, dim: int, u_dim: int, v_dim: int, hidden: Sequence[int], split: bool = True) -> None:
+    def __init__(self, dim: int, u_dim: int, v_dim: int, layers: Sequence[int], split: bool = True) -> None:
         super().__init__()
         self.u_dim, self.v_dim, self.split = u_dim, v_dim, split
         if split:
-            self.net_u = mlp(dim, u_dim, hidden)
-            self.net_v = mlp(dim, v_dim, hidden)
+            self.net_u = mlp(dim, u_dim, layers)
+            self.net_v = mlp(dim, v_dim, layers)
         else:
-            self.net = mlp(dim, u_dim + v_dim, hidden)
+            self.net = mlp(dim, u_dim + v_dim, layers)
 
     def forward(self, x_BT: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if self.split:
@@ -139,10 +139,10 @@ class Encoder(nn.Module):
 class Decoder(nn.Module):
     """``dec(u, v) -> tau`` (normalised); ``dec(u, 0)`` is the time-invariant reconstruction of eq. 7."""
 
-    def __init__(self, dim: int, u_dim: int, v_dim: int, hidden: Sequence[int]) -> None:
+    def __init__(self, dim: int, u_dim: int, v_dim: int, layers: Sequence[int]) -> None:
         super().__init__()
         self.u_dim, self.v_dim = u_dim, v_dim
-        self.net = mlp(u_dim + v_dim, dim, hidden)
+        self.net = mlp(u_dim + v_dim, dim, layers)
 
     def forward(self, u_BU: torch.Tensor, v_BV: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([u_BU, v_BV], dim=-1))
@@ -160,7 +160,7 @@ class TDEModel(nn.Module):
         act_dim: length of an action vector (a discrete action is one-hot, ``act_dim = n``).
         u_dim: size of the time-invariant code ``u``.
         v_dim: size of the time-variant code ``v`` (the task embedding the agent consumes).
-        hidden: hidden layer sizes of the encoder and of the decoder.
+        layers: inner layer widths of the encoder's trunks and of the decoder.
         discrete: whether actions are indices to one-hot encode (``infer_v`` takes an int then).
         hidden_names: names of the hidden parameters of the env it was fitted on (informative).
         delta_next: encode ``s' - s`` instead of ``s'`` (see :class:`Normalizer`).
@@ -172,7 +172,7 @@ class TDEModel(nn.Module):
         act_dim: int,
         u_dim: int,
         v_dim: int,
-        hidden: Sequence[int],
+        layers: Sequence[int],
         discrete: bool = False,
         hidden_names: Sequence[str] = (),
         delta_next: bool = True,
@@ -181,15 +181,15 @@ class TDEModel(nn.Module):
         super().__init__()
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.u_dim, self.v_dim = int(u_dim), int(v_dim)
-        self.hidden = tuple(int(h) for h in hidden)
+        self.layers = tuple(int(h) for h in layers)
         self.discrete = bool(discrete)
         self.hidden_names = tuple(hidden_names)
         self.delta_next = bool(delta_next)
         dim = tau_dim(self.obs_dim, self.act_dim)
         self.normalizer = Normalizer(dim, self.obs_dim if self.delta_next else 0)
         self.split_encoder = bool(split_encoder)
-        self.encoder = Encoder(dim, self.u_dim, self.v_dim, self.hidden, self.split_encoder)
-        self.decoder = Decoder(dim, self.u_dim, self.v_dim, self.hidden)
+        self.encoder = Encoder(dim, self.u_dim, self.v_dim, self.layers, self.split_encoder)
+        self.decoder = Decoder(dim, self.u_dim, self.v_dim, self.layers)
 
     @property
     def tau_dim(self) -> int:
@@ -198,7 +198,7 @@ class TDEModel(nn.Module):
     def config(self) -> dict[str, Any]:
         return {
             "obs_dim": self.obs_dim, "act_dim": self.act_dim, "u_dim": self.u_dim, "v_dim": self.v_dim,
-            "hidden": list(self.hidden), "discrete": self.discrete, "hidden_names": list(self.hidden_names),
+            "layers": list(self.layers), "discrete": self.discrete, "hidden_names": list(self.hidden_names),
             "delta_next": self.delta_next, "split_encoder": self.split_encoder,
         }
 
@@ -281,6 +281,9 @@ def load_with_extra(
             f"TDE model {str(path)!r} was fitted for obs_dim={cfg['obs_dim']}, act_dim={cfg['act_dim']};"
             f" this env has obs_dim={obs_dim}, act_dim={act_dim}"
         )
+    cfg = dict(cfg)
+    if "hidden" in cfg:  # files written before the widths were called ``layers``
+        cfg["layers"] = cfg.pop("hidden")
     model = TDEModel(**cfg)
     model.load_state_dict(payload["state_dict"])
     model.eval()

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from nsrl.cliargs import key_value
+from nsrl.cli.args import key_value
 from nsrl.errors import UsageError
 
 
@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("envs", help="list nsrl envs and their hidden parameters")
 
-    from nsrl.tde.cli import add_tde_commands
+    from nsrl.cli.tde import add_tde_commands
 
     add_tde_commands(sub)
 
@@ -170,7 +170,7 @@ def cmd_plot(a: argparse.Namespace) -> int:
 
 
 def cmd_tde(a: argparse.Namespace) -> int:
-    from nsrl.tde.cli import run_tde_command
+    from nsrl.cli.tde import run_tde_command
 
     return run_tde_command(a)
 

@@ -1,4 +1,4 @@
-"""Argument helpers shared by ``nsrl``'s commands and the scripts under ``scripts/`` and ``benchmarks/``."""
+"""Argument helpers shared by the ``nsrl`` commands and the scripts beside the package."""
 
 from __future__ import annotations
 

@@ -1,21 +1,14 @@
-"""``nsrl tde fit`` and ``nsrl tde probe``: hooked into the main CLI with :func:`add_tde_commands`.
-
-Wiring (in ``nsrl.cli``)::
-
-    add_tde_commands(sub)            # sub = the top-level subparsers (parser_class raises UsageError)
-    COMMANDS["tde"] = run_tde_command
-"""
+"""``nsrl tde fit`` and ``nsrl tde probe``: added to the main parser by :func:`add_tde_commands`."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from nsrl.cliargs import key_values
+from nsrl.cli.args import key_values
 from nsrl.errors import UsageError
 
 
@@ -40,7 +33,7 @@ def add_tde_commands(subparsers: Any) -> None:
     f.add_argument("--out", type=Path, required=True, help="model file to write (.pt)")
     f.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     f.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="any TDEConfig field, e.g. u_dim=32 or ae_hidden=[128,128] (repeatable)")
+                   help="any TDEConfig field, e.g. u_dim=32 or ae_layers=[128,128] (repeatable)")
     f.add_argument("--report", type=Path, help="also write the fit report (losses per phase) as JSON")
 
     p = sub.add_parser("probe", help="linear-probe R^2 of the hidden parameter from v (and u), fresh tasks")
@@ -131,23 +124,3 @@ TDE_COMMANDS = {"fit": cmd_fit, "probe": cmd_probe}
 def run_tde_command(args: argparse.Namespace) -> int:
     """Run the ``tde`` subcommand parsed into ``args``; returns the exit status."""
     return TDE_COMMANDS[args.tde_command](args)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry (``python -m nsrl.tde.cli tde fit ...``) until the main CLI hooks this in."""
-
-    class _Parser(argparse.ArgumentParser):
-        def error(self, message: str) -> Any:
-            raise UsageError(message)
-
-    parser = _Parser(prog="nsrl")
-    add_tde_commands(parser.add_subparsers(dest="command", required=True, parser_class=_Parser))
-    try:
-        return run_tde_command(parser.parse_args(argv))
-    except UsageError as e:
-        print(f"nsrl: error: {e}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())
