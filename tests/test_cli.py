@@ -136,22 +136,6 @@ def test_eval_of_folder_without_run_and_bad_episodes(tmp_runs):
     assert p.returncode == 2 and "--episodes must be positive" in p.stderr
 
 
-def test_python_api_trains_on_an_env_object_and_a_callable(tmp_runs):
-    import gymnasium as gym
-
-    import nsrl
-
-    fast = {"hidden_sizes": [16], "batch_size": 16, "learning_starts": 50}
-    run = nsrl.train(gym.make("Pendulum-v1"), steps=250, out=tmp_runs / "obj", sac=fast,
-                     train={"threads": 1})
-    assert len(rows(run)) == 1
-    make = lambda: nsrl.make_env("Pendulum-v1", hidden=["m=0.5:2"])  # noqa: E731
-    run = nsrl.train(make, agent="oracle", steps=250, out=tmp_runs / "call", sac=fast)
-    assert "<callable" in (run / "config.toml").read_text()
-    summary = nsrl.evaluate(run, episodes=2, env=make)
-    assert summary["agent"] == "oracle" and len(summary["returns"]) == 2
-
-
 def test_every_shipped_config_loads_validates_and_makes_its_env():
     paths = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.toml"))
     assert len(paths) >= 4

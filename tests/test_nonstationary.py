@@ -94,6 +94,7 @@ def test_state_dict_round_trip_continues_identically():
         (["m=2:1"], "empty range"),
         (["m"], "NAME=LOW:HIGH"),
         (["render_mode=0:1"], "not a number"),
+        (["max_speed=1:9"], "is an integer"),
     ],
 )
 def test_bad_hidden_for_gymnasium_env(hidden, match):

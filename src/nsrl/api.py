@@ -21,7 +21,7 @@ def _factory(env: EnvLike, cfg: RunConfig) -> runner.EnvFactory | None:
         return None
     if isinstance(env, gym.Env):
         cfg.env.id = f"<object {type(env.unwrapped).__name__}>"
-        return lambda: env
+        return runner.SingleEnv(env)
     if callable(env):
         cfg.env.id = f"<callable {getattr(env, '__name__', type(env).__name__)}>"
         return env
@@ -42,7 +42,9 @@ def train(
     """Train one run and return its folder.
 
     ``env`` is an env id (nsrl or gymnasium), a ``gymnasium.Env`` instance or a callable that makes
-    one (e.g. an env from another non-stationary toolkit). ``overrides`` set config sections,
+    one (e.g. an env from another non-stationary toolkit). An instance is the one env the run
+    has, so what needs a second env (evaluation during training, fitting a TDE) asks for a
+    callable instead. ``overrides`` set config sections,
     e.g. ``env={"uncertainty": "high", "hidden": ["m=0.5:2"]}, sac={"batch_size": 128}``.
 
     Example:

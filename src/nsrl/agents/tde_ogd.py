@@ -105,7 +105,10 @@ def obtain_tde(b: AgentBuild, fit_cfg: TDEConfig, file: str) -> tuple[TDEModel, 
     if file:
         return TDEModel.load(file, obs_dim, act_dim), {"source": str(file)}
     if b.make_env is None:
-        raise UsageError("fitting a TDE needs an env factory")
+        raise UsageError(
+            "fitting a TDE needs fresh envs: pass a callable that makes the env (not an env instance),"
+            " or a fitted TDE (tde.file)"
+        )
     model, report = fit_tde(b.make_env, fit_cfg, seed=b.seed)
     return model, report
 

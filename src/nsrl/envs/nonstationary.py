@@ -40,6 +40,21 @@ def check_attributes(env: gym.Env, params: Sequence[HiddenParam]) -> None:
             )
 
 
+def find_nonstationary(env: gym.Env) -> NonStationary | None:
+    """The :class:`NonStationary` wrapper anywhere in ``env``'s wrapper chain (None if there is none).
+
+    ``gymnasium.make`` (and other toolkits) wrap envs in further layers, so the wrapper is looked
+    for below the outermost one too.
+    """
+    layer: Any = env
+    while True:
+        if isinstance(layer, NonStationary):
+            return layer
+        if not isinstance(layer, gym.Wrapper):
+            return None
+        layer = layer.env
+
+
 class NonStationary(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Applies a :class:`HiddenProcess` to the wrapped env, one value per env step.
 

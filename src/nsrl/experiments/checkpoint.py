@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from nsrl.envs.nonstationary import NonStationary
+from nsrl.envs.nonstationary import find_nonstationary
 
 FORMAT_VERSION = 1
 KEEP = 2  # checkpoints kept on disk; older ones are removed after a successful write
@@ -19,8 +19,9 @@ KEEP = 2  # checkpoints kept on disk; older ones are removed after a successful 
 def env_state(env: gym.Env) -> dict[str, Any]:
     """What an env carries between episodes: its RNG and the hidden process."""
     state: dict[str, Any] = {"np_random": env.unwrapped.np_random.bit_generator.state}
-    if isinstance(env, NonStationary):
-        state["hidden"] = env.state_dict()
+    wrapper = find_nonstationary(env)  # under any wrappers gymnasium.make or a toolkit added
+    if wrapper is not None:
+        state["hidden"] = wrapper.state_dict()
     return state
 
 
@@ -28,8 +29,9 @@ def load_env_state(env: gym.Env, state: dict[str, Any]) -> None:
     rng = np.random.default_rng()
     rng.bit_generator.state = state["np_random"]
     env.unwrapped.np_random = rng
-    if "hidden" in state and isinstance(env, NonStationary):
-        env.load_state_dict(state["hidden"])
+    wrapper = find_nonstationary(env)
+    if "hidden" in state and wrapper is not None:
+        wrapper.load_state_dict(state["hidden"])
 
 
 def checkpoint_path(folder: Path, step: int) -> Path:

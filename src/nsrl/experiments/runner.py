@@ -36,6 +36,20 @@ EVAL_SEED_OFFSET = 1_000_003
 RUN_FILES = ("config.toml", "metrics.csv", "checkpoints", provenance.PROVENANCE_FILE)
 
 
+class SingleEnv:
+    """A factory that hands out one given env instance (``nsrl.train(env_instance, ...)``).
+
+    A run on it has no second env: evaluation during training would reset and re-seed the
+    training env mid-run, and a TDE fit would pin its tasks, so :class:`Run` refuses both.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        self.env = env
+
+    def __call__(self) -> gym.Env:
+        return self.env
+
+
 def env_factory(cfg: RunConfig) -> EnvFactory:
     """A function making the configured env (validated on the first call)."""
     e = cfg.env
@@ -101,14 +115,23 @@ class Run:
         self, cfg: RunConfig, out: Path, make: EnvFactory | None = None, resuming: bool = False
     ) -> None:
         validate(cfg)
+        single = isinstance(make, SingleEnv)
+        if single and cfg.train.eval_every > 0:
+            raise UsageError(
+                "evaluation during training needs a second env: pass a callable that makes the env"
+                " (not an env instance), or set eval_every=0"
+            )
         self.cfg, self.out = cfg, out
         self.make = make or env_factory(cfg)
         self.env = self.make()
         self.spec = SpaceSpec.from_env(self.env)
         configure_torch(cfg)  # before the agent: a TDE agent fits its TDE while being built
         torch.manual_seed(cfg.train.seed)  # network initialisation
-        # A resumed agent finds its artifacts (e.g. a fitted TDE) in the run folder.
-        build = AgentBuild(self.spec, cfg, cfg.train.seed, self.make, out if resuming else None)
+        # A resumed agent finds its artifacts (e.g. a fitted TDE) in the run folder. An env
+        # instance is no factory of fresh envs (agents that need one, e.g. to fit a TDE, refuse).
+        build = AgentBuild(
+            self.spec, cfg, cfg.train.seed, None if single else self.make, out if resuming else None
+        )
         self.agent: Agent = make_agent(cfg.agent, build)
         self.eval_env: gym.Env | None = None
         self.loop = Loop(

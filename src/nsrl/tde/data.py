@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from nsrl.envs.nonstationary import NonStationary
+from nsrl.envs.nonstationary import NonStationary, find_nonstationary
 from nsrl.errors import UsageError
 
 EnvSource = gym.Env | Callable[[], gym.Env]
@@ -55,14 +55,13 @@ def as_nonstationary(env: EnvSource) -> NonStationary:
     collected on the non-stationary env itself, whose tasks it pins.
     """
     made = env() if callable(env) and not isinstance(env, gym.Env) else env
-    while not isinstance(made, NonStationary) and isinstance(made, gym.Wrapper):
-        made = made.env
-    if not isinstance(made, NonStationary):
+    found = find_nonstationary(made)
+    if found is None:
         raise UsageError(
             "TDE needs a non-stationary env with fixed tasks (nsrl.make_env(...) or NonStationary(...)),"
             f" got {type(made).__name__}"
         )
-    return made
+    return found
 
 
 def space_dims(env: gym.Env) -> tuple[int, int, bool]:
