@@ -17,16 +17,18 @@ import argparse
 import time
 
 import torch
+from common import train_steps
 
 from nsrl.agents import AgentBuild, SpaceSpec, make_agent
 from nsrl.experiments.config import RunConfig
+from nsrl.experiments.rollout import Rollout
 from nsrl.experiments.runner import env_factory
 
 CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 
 
 class Stepper:
-    """One agent's training loop, resumable in chunks (the runner's loop without files/logging)."""
+    """One agent's training rollout, resumable in chunks (the runner's loop without files/logging)."""
 
     def __init__(self, agent_name: str, env_id: str, learning_starts: int) -> None:
         torch.manual_seed(0)
@@ -38,20 +40,12 @@ class Stepper:
         make = env_factory(cfg)
         self.env = make()
         self.agent = make_agent(agent_name, AgentBuild(SpaceSpec.from_env(self.env), cfg, 0, make))
-        obs, info = self.env.reset(seed=0)
-        self.agent.begin_episode(obs, info)
+        self.roll = Rollout(self.agent, self.env, explore=True, learn=True)
+        self.roll.reset(seed=0)
         self.run(learning_starts)
 
     def run(self, steps: int) -> None:
-        agent, env = self.agent, self.env
-        for _ in range(steps):
-            action = agent.act()
-            obs, reward, terminated, truncated, info = env.step(action)
-            agent.observe(action, float(reward), obs, terminated, truncated, info)
-            agent.update()
-            if terminated or truncated:
-                obs, info = env.reset()
-                agent.begin_episode(obs, info)
+        train_steps(self.roll, steps)
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""The diagnostic scripts and benchmarks the README quotes: they run, and refuse bad input in one line."""
+"""The scripts and studies the docs quote: they run, and refuse bad input in one line."""
 
 import importlib.util
 import os
@@ -7,7 +7,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 from conftest import FAST, PENDULUM, nsrl
 
@@ -23,20 +22,9 @@ def script(path: str, *args, check: bool = True) -> subprocess.CompletedProcess:
     return proc
 
 
-def bin_counts(text: str) -> list[int]:
-    return [int(n) for n in re.findall(r"\((\d+) episodes\)", text)]
-
-
-def test_return_by_hidden_bins_every_episode_of_a_run_and_of_the_zero_action(tmp_path):
+def test_summarize_runs_windows_a_real_run(tmp_path):
     run = tmp_path / "run"
-    nsrl("train", *PENDULUM, "--dynamics", "0", "--set", "env.reset_each_episode=true", "--steps", 300,
-         "--seed", 0, "--out", run, "--eval-every", 300, "--eval-episodes", 1, *FAST)
-    out = script("scripts/return_by_hidden.py", run, "--episodes", 5, "--bins", 3).stdout
-    assert "(sac, checkpoint at step 300, reset seed" in out and out.rstrip().endswith("episodes)")
-    counts = bin_counts(out)
-    assert len(counts) == 3 and sum(counts) == 5  # every episode lands in one bin of [0.5, 2.0]
-    zero = script("scripts/return_by_hidden.py", run, "--zero", "--episodes", 4, "--bins", 2).stdout
-    assert zero.startswith("zero action on Pendulum-v1") and ", by m:" in zero and sum(bin_counts(zero)) == 4
+    nsrl("train", *PENDULUM, "--steps", 300, "--seed", 0, "--out", run, *FAST)
     span = script("scripts/summarize_runs.py", run, "--window", "0:300").stdout
     assert "train return, steps 0-300" in span and re.search(r"\| `sac` \| 0 \| 300 \| -?\d+\.\d+ \|", span)
     empty = script("scripts/summarize_runs.py", run, "--window", "300:400").stdout
@@ -74,8 +62,8 @@ def pairing_r2(out: str) -> float:
 
 def test_pendulum_pairing_scores_the_cyclegan_against_the_true_dynamics():
     args = ["--pairs", 1, "--transitions", 500, "--hidden", "g=5:15"]
-    trained = script("scripts/pendulum_pairing.py", *args, "--gan-steps", 400).stdout
-    untrained = script("scripts/pendulum_pairing.py", *args, "--gan-steps", 1).stdout
+    trained = script("studies/pendulum_pairing.py", *args, "--gan-steps", 400).stdout
+    untrained = script("studies/pendulum_pairing.py", *args, "--gan-steps", 1).stdout
     assert "pair 0: g 6.055 -> 13.762" in trained  # the seed's two tasks
     assert pairing_r2(trained) > 0.8 and pairing_r2(untrained) < 0.2  # near-identity pairs nothing
 
@@ -87,50 +75,19 @@ def load(path: str):
     return module
 
 
-class CountingEnv(gym.Env):
-    """Three steps an episode; the hidden value in force for step t is t (reset reports 0)."""
-
-    observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
-    action_space = gym.spaces.Box(-1.0, 1.0, (1,))
-
-    def reset(self, *, seed=None, options=None):
-        self.t = 0
-        return np.zeros(1, np.float32), {"hidden": np.float32([0.0])}
-
-    def step(self, action):
-        self.t += 1
-        return np.zeros(1, np.float32), 1.0, False, self.t == 3, {"hidden": np.float32([self.t])}
-
-
-def test_return_by_hidden_files_an_episode_under_the_values_it_ran_under_and_bins_the_ends():
-    rbh = load("scripts/return_by_hidden.py")
-    env = CountingEnv()
-    [(value, ret)] = rbh.play(env, rbh.ZeroAction(env), 1)
-    assert (value, ret) == (1.0, 3.0)  # steps ran under 0, 1, 2; the value reported after the last is not
-    low, high = 0.5, 2.0
-    ends = [(float(np.float32(low)), 1.0), (float(np.float32(high)), 2.0), (high + 1e-9, 3.0)]
-    assert [rbh.bin_index(v, low, high, 3) for v, _ in ends] == [0, 2, 2]
-    assert bin_counts(rbh.table("t", ends, low, high, 3)) == [1, 0, 2]
-
-
 def test_scripts_refuse_bad_input_in_one_line(tmp_path):
     cases = [
-        ("scripts/return_by_hidden.py", [tmp_path / "nope"], "not found"),
-        ("scripts/return_by_hidden.py", [tmp_path, "--bins", 0], "--bins must be >= 1"),
-        ("scripts/return_by_hidden.py", [tmp_path, tmp_path, "--zero"], "--zero takes one run"),
-        ("scripts/return_by_hidden.py", [tmp_path, "--zero"], "holds no run"),
-        ("scripts/zero_action_return.py", [tmp_path / "nope.toml"], "not found"),
         ("scripts/summarize_runs.py", [tmp_path, "--window", "5:3"], "--window must be LO:HI"),
         ("scripts/summarize_runs.py", [tmp_path, "--paired", "sac"], "--paired must be A:B"),
         ("scripts/summarize_runs.py", [tmp_path, "--paired", "sac:sac"], "--paired must be A:B"),
-        ("scripts/pendulum_pairing.py", ["--hidden", "x=1:2"], "must name one of m, g, l"),
-        ("scripts/pendulum_pairing.py", ["--pairs", 0], "--pairs must be >= 1"),
-        ("benchmarks/hidden_in_obs.py", ["--env", "Pendulum-v1"], "must be an nsrl env"),
-        ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp=-1"], "kp must be a number > 0"),
-        ("benchmarks/hidden_in_obs.py", ["--env-kwarg", "kp"], "expected KEY=VALUE"),
-        ("benchmarks/minitaur_gap.py", ["--env-kwarg", "stiffness=3"], "unexpected keyword argument"),
-        ("benchmarks/minitaur_gap.py", ["--env-kwarg", "reference_lift=0.2"], "set the reference themselves"),
-        ("benchmarks/minitaur_gap.py", ["--seed", -1], "--seed >= 0"),
+        ("studies/pendulum_pairing.py", ["--hidden", "x=1:2"], "must name one of m, g, l"),
+        ("studies/pendulum_pairing.py", ["--pairs", 0], "--pairs must be >= 1"),
+        ("studies/hidden_in_obs.py", ["--env", "Pendulum-v1"], "must be an nsrl env"),
+        ("studies/hidden_in_obs.py", ["--env-kwarg", "kp=-1"], "kp must be a number > 0"),
+        ("studies/hidden_in_obs.py", ["--env-kwarg", "kp"], "expected KEY=VALUE"),
+        ("studies/minitaur_gap.py", ["--env-kwarg", "stiffness=3"], "unexpected keyword argument"),
+        ("studies/minitaur_gap.py", ["--env-kwarg", "reference_lift=0.2"], "set the reference themselves"),
+        ("studies/minitaur_gap.py", ["--seed", -1], "--seed >= 0"),
     ]
     for path, args, message in cases:
         p = script(path, *args, check=False)
@@ -140,7 +97,7 @@ def test_scripts_refuse_bad_input_in_one_line(tmp_path):
 
 
 def test_mlp_probe_reads_a_nonlinear_function_the_linear_probe_misses():
-    probe = load("benchmarks/hidden_in_obs.py")
+    probe = load("studies/hidden_in_obs.py")
     rng = np.random.default_rng(0)
     x = rng.uniform(-1, 1, size=(3000, 4))
     # odd in x2, so squares of the entries do not help the linear probe
@@ -152,6 +109,6 @@ def test_mlp_probe_reads_a_nonlinear_function_the_linear_probe_misses():
 
 
 def test_hidden_in_obs_runs_on_an_env_with_the_mlp_probe():
-    out = script("benchmarks/hidden_in_obs.py", "--env", "nsrl/Nav2D-v0", "--episodes", 8, "--skip", 0,
+    out = script("studies/hidden_in_obs.py", "--env", "nsrl/Nav2D-v0", "--episodes", 8, "--skip", 0,
                  "--probe", "mlp").stdout
     assert "mlp probe" in out and out.count("R^2 per step") == 2  # current_x and current_y

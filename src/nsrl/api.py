@@ -9,7 +9,7 @@ from typing import Any
 import gymnasium as gym
 
 from nsrl.errors import UsageError
-from nsrl.experiments import runner
+from nsrl.experiments import evaluation, runner
 from nsrl.experiments.config import RunConfig, from_dict, to_dict
 
 EnvLike = str | gym.Env | Callable[[], gym.Env]
@@ -74,7 +74,16 @@ def evaluate(
     episodes: int = 10,
     seed: int | None = None,
     env: gym.Env | Callable[[], gym.Env] | None = None,
+    *,
+    by_hidden: bool = False,
+    bins: int = 4,
+    zero_action: bool = False,
 ) -> dict[str, Any]:
-    """The JSON summary of ``nsrl eval``; pass ``env`` for a run started with an env object."""
+    """The JSON summary of ``nsrl eval``; pass ``env`` for a run started with an env object.
+
+    ``by_hidden`` adds the mean return per bin of each hidden parameter; ``zero_action`` plays
+    the all-zero action on the run's env instead of its checkpoint.
+    """
     make = None if env is None else _factory(env, RunConfig())
-    return runner.eval_run(Path(out), episodes, seed, make)
+    return evaluation.eval_run(Path(out), episodes, seed, make, by_hidden=by_hidden, bins=bins,
+                               zero_action=zero_action)

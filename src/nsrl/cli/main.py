@@ -56,9 +56,15 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR")
 
     e = sub.add_parser("eval", help="evaluate a run's latest checkpoint (JSON on stdout)")
-    e.add_argument("run", type=Path)
+    e.add_argument("run", type=Path, nargs="?", help="a run folder")
     e.add_argument("--episodes", type=int, default=10)
-    e.add_argument("--seed", type=int)
+    e.add_argument("--seed", type=int, help="the first reset's seed (default: the run's evaluation seed)")
+    e.add_argument("--by-hidden", action="store_true",
+                   help="also the mean return per bin of each hidden parameter's range")
+    e.add_argument("--bins", type=int, default=4, help="bins per hidden parameter for --by-hidden")
+    e.add_argument("--zero-action", action="store_true",
+                   help="play the all-zero action on the run's env (or --config's) instead of a checkpoint")
+    e.add_argument("--config", type=Path, help="with --zero-action and no run: the env of this config file")
 
     sub.add_parser("envs", help="list nsrl envs and their hidden parameters")
 
@@ -139,9 +145,20 @@ def cmd_train(a: argparse.Namespace) -> int:
 
 
 def cmd_eval(a: argparse.Namespace) -> int:
-    from nsrl.experiments.runner import eval_run
+    from nsrl.experiments.config import load_config
+    from nsrl.experiments.evaluation import eval_run, eval_zero_action
 
-    print(json.dumps(eval_run(a.run, a.episodes, a.seed), indent=2))
+    if a.config is not None and not a.zero_action:
+        raise UsageError("eval --config is for --zero-action (a run's own config is in its folder)")
+    if (a.run is None) == (a.config is None):
+        raise UsageError("eval needs a run folder, or --zero-action --config FILE (not both)")
+    opts = {"by_hidden": a.by_hidden, "bins": a.bins}
+    if a.run is None:
+        result = {"config": str(a.config),
+                  **eval_zero_action(load_config(a.config), a.episodes, a.seed, **opts)}
+    else:
+        result = eval_run(a.run, a.episodes, a.seed, zero_action=a.zero_action, **opts)
+    print(json.dumps(result, indent=2))
     return 0
 
 

@@ -12,12 +12,12 @@ from nsrl.cli.args import key_values
 from nsrl.errors import UsageError
 
 
-def _add_env_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--env", required=True, help="nsrl env id (see `nsrl envs`) or any gymnasium id")
+def _add_env_flags(p: argparse.ArgumentParser, env_required: bool = True) -> None:
+    p.add_argument("--env", required=env_required, help="nsrl env id (see `nsrl envs`) or any gymnasium id")
     p.add_argument("--hidden", action="append", metavar="NAME=LOW:HIGH",
                    help="a hidden parameter to vary (repeatable; an nsrl env's defaults if omitted)")
     p.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE", help="base env keyword (repeatable)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, help="seed (default 0; for --run, the run's evaluation seed)")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's own choice)")
 
 
@@ -36,11 +36,15 @@ def add_tde_commands(subparsers: Any) -> None:
                    help="any TDEConfig field, e.g. u_dim=32 or ae_layers=[128,128] (repeatable)")
     f.add_argument("--report", type=Path, help="also write the fit report (losses per phase) as JSON")
 
-    p = sub.add_parser("probe", help="linear-probe R^2 of the hidden parameter from v (and u), fresh tasks")
-    p.add_argument("model", type=Path, help="a model file written by `nsrl tde fit`")
-    _add_env_flags(p)
+    p = sub.add_parser("probe", help="linear-probe R^2 of the hidden parameter from v (and u)")
+    p.add_argument("model", type=Path, nargs="?",
+                   help="a model file written by `nsrl tde fit` (scored on fresh random-policy tasks)")
+    p.add_argument("--run", type=Path, metavar="DIR",
+                   help="instead: a trained TDE agent's run, scored along its own deterministic episodes")
+    _add_env_flags(p, env_required=False)
     p.add_argument("--tasks", type=int, default=20, help="fresh fixed tasks (half fit, half score)")
     p.add_argument("--transitions", type=int, default=200, help="random-policy transitions per task")
+    p.add_argument("--episodes", type=int, default=20, help="with --run: episodes (even fit, odd score)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -48,6 +52,12 @@ def _make_env(a: argparse.Namespace) -> Any:
     from nsrl.envs import make_env
 
     return make_env(a.env, hidden=a.hidden or None, env_kwargs=key_values(a.env_kwarg, "--env-kwarg"))
+
+
+def _seed(a: argparse.Namespace) -> int:
+    if a.seed is not None and a.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {a.seed}")
+    return 0 if a.seed is None else a.seed
 
 
 def _set_threads(a: argparse.Namespace) -> None:
@@ -74,10 +84,10 @@ def cmd_fit(a: argparse.Namespace) -> int:
     _set_threads(a)
     env = _make_env(a)
     t0 = time.perf_counter()
-    model, report = fit_tde(env, cfg, seed=a.seed)
+    model, report = fit_tde(env, cfg, seed=_seed(a))
     report["wall_s"] = time.perf_counter() - t0
     model.save(a.out, extra={"fit_config": report["config"], "env": a.env, "hidden": a.hidden,
-                             "env_kwargs": key_values(a.env_kwarg, "--env-kwarg"), "seed": a.seed,
+                             "env_kwargs": key_values(a.env_kwarg, "--env-kwarg"), "seed": _seed(a),
                              "env_steps": report["env_steps"]})
     if a.report is not None:
         a.report.parent.mkdir(parents=True, exist_ok=True)
@@ -99,15 +109,19 @@ def _print_fit_summary(report: dict[str, Any], out: Path) -> None:
 
 
 def cmd_probe(a: argparse.Namespace) -> int:
+    if a.run is not None:
+        return _probe_run(a)
     from nsrl.tde.data import space_dims
     from nsrl.tde.networks import TDEModel
     from nsrl.tde.probe import probe
 
+    if a.model is None or a.env is None:
+        raise UsageError("tde probe needs a model file and --env ID, or --run DIR")
     _set_threads(a)
     env = _make_env(a)
     obs_dim, act_dim, _ = space_dims(env)
     model = TDEModel.load(a.model, obs_dim=obs_dim, act_dim=act_dim)
-    result = probe(model, env, tasks=a.tasks, transitions=a.transitions, seed=a.seed)
+    result = probe(model, env, tasks=a.tasks, transitions=a.transitions, seed=_seed(a))
     if a.json:
         print(json.dumps(result, indent=2))
     else:
@@ -115,6 +129,24 @@ def cmd_probe(a: argparse.Namespace) -> int:
         print(f"r2_v {result['r2_v']:.3f} ({per}); r2_u {result['r2_u']:.3f};"
               f" r2_v_task_mean {result['r2_v_task_mean']:.3f}"
               f" [{result['test_tasks']} test tasks x {result['transitions']} transitions]")
+    return 0
+
+
+def _probe_run(a: argparse.Namespace) -> int:
+    from nsrl.experiments.probes import onpolicy_probe
+
+    given = [f for f, v in (("a model file", a.model), ("--env", a.env), ("--hidden", a.hidden),
+                            ("--env-kwarg", a.env_kwarg)) if v]
+    if given:
+        raise UsageError(f"tde probe --run uses the run's own TDE and env; drop {given[0]}")
+    _seed(a)  # checks it
+    result = onpolicy_probe(a.run, a.episodes, a.seed)
+    if a.json:
+        print(json.dumps(result, indent=2))
+    else:
+        per = ", ".join(f"{k} {v:.3f}" for k, v in result["r2_v_per_dim"].items())
+        print(f"r2_v {result['r2_v']:.3f} ({per}); r2_u {result['r2_u']:.3f}"
+              f" [{result['episodes']} episodes, {result['transitions']} transitions of the agent's own]")
     return 0
 
 

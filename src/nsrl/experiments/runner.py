@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 import torch
 
 from nsrl.agents import Agent, AgentBuild, SpaceSpec, make_agent
@@ -30,6 +29,7 @@ from nsrl.experiments import provenance
 from nsrl.experiments.checkpoint import env_state, load_env_state, load_latest, save_checkpoint
 from nsrl.experiments.config import RunConfig, dump_config, load_config
 from nsrl.experiments.logger import MetricsCSV, Progress, TensorBoard
+from nsrl.experiments.rollout import Rollout, evaluate
 
 EnvFactory = Callable[[], gym.Env]
 EVAL_SEED_OFFSET = 1_000_003
@@ -143,39 +143,33 @@ class Run:
         cfg, loop = self.cfg, self.loop
         configure_torch(cfg)
         ckpt_dir = self.out / "checkpoints"
+        roll = Rollout(self.agent, self.env, explore=True, learn=True)
         if resume_state is None:
-            obs, info = self.env.reset(seed=cfg.train.seed)
+            roll.reset(seed=cfg.train.seed)
             metrics = MetricsCSV(self.out / "metrics.csv")
         else:
             self._restore(resume_state)
-            obs, info = self.env.reset()
+            roll.reset()
             metrics = MetricsCSV(self.out / "metrics.csv", keep_rows=resume_state["csv_rows"])
         tb = TensorBoard(self.out / "tb", purge_step=loop.step if resume_state else None)
         progress = Progress(cfg.train.steps, loop.step)
         t_start = time.perf_counter() - loop.wall
-        self.agent.begin_episode(obs, info)
-        ep_return, ep_len = 0.0, 0
         try:
             while loop.step < cfg.train.steps:
-                action = self.agent.act()
-                obs, reward, terminated, truncated, info = self.env.step(action)
-                self.agent.observe(action, float(reward), obs, terminated, truncated, info)
-                self.agent.update()
+                done = roll.step().done
                 loop.step += 1
-                ep_return += float(reward)
-                ep_len += 1
                 if loop.step % cfg.train.log_every == 0:
                     progress.update(loop.step)
                     tb.scalars(self.agent.stats(), loop.step)
                     tb.scalars({"perf/steps_per_s": progress.steps_per_second(loop.step)}, loop.step)
-                if not (terminated or truncated):
+                if not done:
                     continue
+                ep_return, ep_len = roll.episode_return, roll.episode_length
                 loop.wall = time.perf_counter() - t_start
                 metrics.write(loop.step, loop.episode, ep_return, ep_len, "train", loop.wall)
                 tb.scalars({"episode/return": ep_return, "episode/length": ep_len}, loop.step)
                 progress.last_return = ep_return
                 loop.episode += 1
-                ep_return, ep_len = 0.0, 0
                 if 0 < loop.next_eval <= loop.step:
                     self._evaluate_into(metrics, tb, t_start)
                     loop.next_eval = (loop.step // cfg.train.eval_every + 1) * cfg.train.eval_every
@@ -186,8 +180,7 @@ class Run:
                     self._checkpoint(ckpt_dir, metrics.rows, finished=False)
                 if loop.step >= cfg.train.steps:
                     break  # no reset: the final checkpoint then also falls on an episode end
-                obs, info = self.env.reset()
-                self.agent.begin_episode(obs, info)
+                roll.reset()
             loop.wall = time.perf_counter() - t_start
             self._checkpoint(ckpt_dir, metrics.rows, finished=True)
         finally:
@@ -235,24 +228,6 @@ class Run:
             self.eval_env.reset(seed=0)  # builds it; the saved state replaces its RNGs
             load_env_state(self.eval_env, state["eval_env"])
         torch.set_rng_state(state["torch_rng"])
-
-
-def evaluate(agent: Agent, env: gym.Env, episodes: int) -> list[tuple[float, int]]:
-    """Deterministic-policy episodes; returns ``(return, length)`` per episode. Learns nothing."""
-    out = []
-    for _ in range(episodes):
-        obs, info = env.reset()
-        agent.begin_episode(obs, info)
-        ret, n, done = 0.0, 0, False
-        while not done:
-            action = agent.act(explore=False)
-            obs, reward, terminated, truncated, info = env.step(action)
-            agent.observe(action, float(reward), obs, terminated, truncated, info, learn=False)
-            ret += float(reward)
-            n += 1
-            done = terminated or truncated
-        out.append((ret, n))
-    return out
 
 
 # -- entry points used by the CLI and the Python API ----------------------------------------------
@@ -313,31 +288,3 @@ def load_trained(out: Path, make: EnvFactory | None = None) -> tuple[Run, dict[s
         raise UsageError(f"{out} has no checkpoint yet")
     run.agent.load_state_dict(state["agent"])
     return run, state
-
-
-def eval_run(
-    out: Path, episodes: int, seed: int | None = None, make: EnvFactory | None = None
-) -> dict[str, Any]:
-    """``nsrl eval``: deterministic episodes of the latest checkpoint, as a JSON-able dict."""
-    if episodes <= 0:
-        raise UsageError(f"--episodes must be positive, got {episodes}")
-    run, state = load_trained(out, make)
-    configure_torch(run.cfg)
-    env = run.make()
-    eval_seed = run.cfg.train.seed + 2 * EVAL_SEED_OFFSET if seed is None else seed
-    env.reset(seed=eval_seed)
-    results = evaluate(run.agent, env, episodes)
-    returns = [r for r, _ in results]
-    return {
-        "run": str(out),
-        "agent": run.cfg.agent,
-        "env": run.cfg.env.id,
-        "checkpoint_step": state["loop"]["step"],
-        "episodes": episodes,
-        "seed": eval_seed,
-        "return_mean": float(np.mean(returns)),
-        "return_std": float(np.std(returns)),
-        "length_mean": float(np.mean([n for _, n in results])),
-        "returns": returns,
-        "lengths": [n for _, n in results],
-    }

@@ -20,7 +20,7 @@ the gap (0.8 m: 99% vs 72%).
 
 Run (about 80 s on one core; 300 episodes per arm keep the seed-to-seed spread to a few points):
 
-    .venv/bin/python benchmarks/nav2d_gap.py
+    .venv/bin/python studies/nav2d_gap.py
 """
 
 from __future__ import annotations

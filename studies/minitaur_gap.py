@@ -30,7 +30,7 @@ the changing scenes spend less time at the extremes than the uniform draws do.)
 
 Run (about 11 minutes on one core of a busy 2-core machine):
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/minitaur_gap.py
+    OMP_NUM_THREADS=1 .venv/bin/python studies/minitaur_gap.py
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ Pendulum's equations give for the same ``(s, a)`` under task j. It prints per pa
 the true change, the spread of the generator's change, and the R^2 of the generator's change
 against the true one (1 = the pair is exactly "the same transition under the other task").
 
-    OMP_NUM_THREADS=1 .venv/bin/python scripts/pendulum_pairing.py --hidden m=0.5:2.0
+    OMP_NUM_THREADS=1 .venv/bin/python studies/pendulum_pairing.py --hidden m=0.5:2.0
 """
 
 from __future__ import annotations

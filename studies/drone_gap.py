@@ -17,7 +17,7 @@ a velocity feedback absorbs most of the wind and the gap shrinks (see the README
 
 Run (about 2 minutes per velocity mode on one core):
 
-    .venv/bin/python benchmarks/drone_gap.py [--velocity air|ground]
+    .venv/bin/python studies/drone_gap.py [--velocity air|ground]
 """
 
 from __future__ import annotations

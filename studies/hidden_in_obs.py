@@ -14,8 +14,8 @@ can pick up from one observation where the relation is far from quadratic. Neith
 other (on little data the network can score below the linear probe), so both are worth running.
 ``--env-kwarg KEY=VALUE`` passes base env keywords (e.g. stiffer Minitaur motors: ``kp=30``).
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/hidden_in_obs.py --env nsrl/Minitaur-v0
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/hidden_in_obs.py --probe mlp --episodes 60
+    OMP_NUM_THREADS=1 .venv/bin/python studies/hidden_in_obs.py --env nsrl/Minitaur-v0
+    OMP_NUM_THREADS=1 .venv/bin/python studies/hidden_in_obs.py --probe mlp --episodes 60
 """
 
 from __future__ import annotations

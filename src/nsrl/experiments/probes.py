@@ -1,0 +1,77 @@
+"""The on-policy probe (``nsrl tde probe --run DIR``): does a trained TDE agent's ``v`` track the
+hidden parameter along its own trajectories?
+
+``nsrl tde probe FILE`` scores a TDE on random-policy transitions under fixed tasks. This asks
+what matters to the agent: along the trained policy's own deterministic episodes in the run's
+non-stationary env (the protocol of :mod:`nsrl.experiments.evaluation`), how well does a linear
+map from ``v = enc(s_t, a_t, r_t, s_{t+1})|_V`` predict the hidden value that acted during that
+transition? The map is fitted on the even episodes and scored (R^2) on the odd ones; the same
+is done from ``u`` (a good decomposition keeps it low).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from nsrl.errors import UsageError
+from nsrl.experiments.evaluation import eval_seed
+from nsrl.experiments.rollout import Transition, evaluate
+from nsrl.experiments.runner import EnvFactory, configure_torch, load_trained
+from nsrl.tde.networks import TDEModel
+from nsrl.tde.probe import ols_r2
+
+
+class CodeLog:
+    """A rollout hook: ``(u, v)`` of every transition, the hidden value it ran under, its episode."""
+
+    def __init__(self, model: TDEModel) -> None:
+        self.model = model
+        self.rows: dict[str, list[Any]] = {"u": [], "v": [], "hidden": [], "episode": [], "changed": []}
+        self._episode = 0
+
+    @torch.no_grad()
+    def __call__(self, t: Transition) -> None:
+        tau = torch.from_numpy(self.model.transition(t.obs, t.action, t.reward, t.next_obs))[None]
+        u, v = self.model.encode(tau)
+        self.rows["u"].append(u[0].numpy())
+        self.rows["v"].append(v[0].numpy())
+        self.rows["hidden"].append(np.asarray(t.info["hidden"], dtype=np.float64))
+        self.rows["episode"].append(self._episode)
+        self.rows["changed"].append(bool(t.next_info.get("task_changed", False)))
+        if t.done:
+            self._episode += 1
+
+
+def onpolicy_probe(
+    out: Path, episodes: int = 20, seed: int | None = None, make: EnvFactory | None = None
+) -> dict[str, Any]:
+    """The on-policy probe of the run in ``out`` (see the module docstring), as a JSON-able dict."""
+    if episodes < 2:
+        raise UsageError(f"--episodes must be at least 2 (even episodes fit, odd ones score), got {episodes}")
+    run, state = load_trained(out, make)
+    model = getattr(run.agent, "model", None)
+    if not isinstance(model, TDEModel):
+        raise UsageError(f"{out}: agent {run.cfg.agent!r} has no TDE (the probe is for tde-ogd, tde, te-ogd)")
+    configure_torch(run.cfg)
+    env = run.make()
+    first = eval_seed(run.cfg, seed)
+    env.reset(seed=first)
+    log = CodeLog(model)
+    evaluate(run.agent, env, episodes, hooks=[log])
+    d = {k: np.asarray(v) for k, v in log.rows.items()}
+    fit, test = d["episode"] % 2 == 0, d["episode"] % 2 == 1
+    r2_v = ols_r2(d["v"][fit], d["hidden"][fit], d["v"][test], d["hidden"][test])
+    r2_u = ols_r2(d["u"][fit], d["hidden"][fit], d["u"][test], d["hidden"][test])
+    names = list(run.spec.hidden_names)
+    return {
+        "run": str(out), "agent": run.cfg.agent, "checkpoint_step": state["loop"]["step"],
+        "episodes": episodes, "seed": first, "transitions": len(d["v"]),
+        "r2_v": float(r2_v.mean()), "r2_u": float(r2_u.mean()),
+        "r2_v_per_dim": dict(zip(names, map(float, r2_v), strict=True)),
+        "r2_u_per_dim": dict(zip(names, map(float, r2_u), strict=True)),
+        "changed_frac": float(d["changed"].mean()),
+    }
