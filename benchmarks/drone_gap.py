@@ -13,7 +13,7 @@ a fresh independent wind every ~10 steps) says an agent that can infer the wind 
 at a fixed zero wind the two copies act identically and must tie.
 
 ``--velocity ground`` runs the env variant that observes ground velocity instead of airspeed: there
-a velocity feedback absorbs most of the wind and the gap shrinks (see the README).
+a velocity feedback absorbs most of the wind and the gap shrinks (docs/envs/drone.md).
 
 Run (about 2 minutes per velocity mode on one core):
 

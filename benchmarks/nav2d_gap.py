@@ -13,10 +13,10 @@ a fresh independent current every ~10 steps) says an agent that can infer the cu
 gain; at a fixed zero current the two copies act identically and must tie.
 
 Why a planner: a purely reactive controller (goal attraction plus lidar repulsion, crabbing
-against the known current) gains much less from the current (83% vs 70% success at the defaults),
-because feedback on positions absorbs a zero-mean current that changes every second. The current
-pays off for an agent that *anticipates* its ground track; a larger blind margin does not close
-the gap (0.8 m: 99% vs 72%).
+against the known current) gains much less from the current, because feedback on positions
+absorbs a zero-mean current that changes every second. The current pays off for an agent that
+*anticipates* its ground track; a larger blind margin does not close the gap (docs/envs/nav2d.md
+has the numbers).
 
 Run (about 80 s on one core; 300 episodes per arm keep the seed-to-seed spread to a few points):
 

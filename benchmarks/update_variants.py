@@ -1,6 +1,6 @@
 """SAC gradient updates per second under implementation variants (the update alone, no env).
 
-Measures the choices the README discusses: per-tensor Adam vs nsrl's flat-buffer Adam, fp32 vs
+Measures the choices docs/performance.md discusses: per-tensor Adam vs nsrl's flat-buffer Adam, fp32 vs
 bf16-inside-matmul precision, the two-thread ``parallel_update``, and ``torch.compile``.
 Variants are interleaved round by round; medians are printed.
 

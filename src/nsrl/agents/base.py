@@ -2,7 +2,7 @@
 
 An agent sees the env only through :class:`EnvSpec` and the gymnasium step results. What an
 agent conditions its policy on besides the observation (nothing for ``sac``, the true ``v`` for
-``oracle``, an inferred ``v`` for ``tde-ogd``, a recurrent summary for ``lstm-sac``) is a
+``oracle``, an inferred ``v`` for the TDE agents) is a
 :class:`Context`: the runner never needs to know which.
 """
 

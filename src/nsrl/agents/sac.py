@@ -53,7 +53,7 @@ class SACConfig:
     """Run the actor and critic halves of an update on two threads (two cores). The actor then
     steps against the critic from *before* this step's critic update instead of after it."""
     compile: bool = False
-    """torch.compile the update (measured slower than eager on the 2-core CPU; for other hardware)."""
+    """torch.compile the update (for other hardware; slower than eager on CPU: docs/performance.md)."""
 
 
 def adam(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:

@@ -10,35 +10,26 @@ toe by a point-to-point constraint), driven by a PD motor model.
 
 Why PD motors of 15 Nm/rad and not pybullet's stiff POSITION_CONTROL: the stiffness decides
 both whether the base mass matters and whether one observation gives it away, and a hidden
-parameter only separates the oracle from a learner where it does both. Stiff legs (a position
-constraint, or a PD motor of 30 Nm/rad) walk the same stride whatever they carry: a scripted trot
-gains nothing from knowing the mass. Soft legs (3 Nm/rad, the default up to git e76a265, still
-``kp=3, kd=0.03, reference_swing=0.35``) sag and shorten their stride under load, so the mass
-matters (+12% to a scripted trot), but the sag and the motor torques show it: a 2x128 network
-reads it from one observation with R^2 0.83, and SAC compensated it without being told. At 15
-Nm/rad (kd 0.1) it shows less (R^2 0.41) and is still worth +11%: the trot that walks a heavy
-base at the target speed bounces a light one, which stumbles or falls. The speed tolerance of the reward
-(full credit at the target, none 0.2 m/s away) makes a gait's miss cost.
+parameter only separates the oracle from a learner where it does both. Stiff legs walk the same
+stride whatever they carry; soft legs (``kp=3, kd=0.03, reference_swing=0.35``, kept as
+``configs/minitaur_soft.toml``) sag under load, so the mass matters but the sag and the motor
+torques show it. At 15 Nm/rad (kd 0.1) the mass shows less and still matters: the trot that walks
+a heavy base at the target speed bounces a light one, which stumbles or falls. The speed tolerance
+of the reward (full credit at the target, none 0.2 m/s away) makes a gait's miss cost.
 
-Why a reference gait: a trot learnt from scratch takes pybullet's Minitaur about 10^6 samples;
-nsrl's runs are a few 10^5. So the policy acts on a built-in open-loop trot: swing ``0.3 sin(phi)``,
-stance extension up to ``0.15 max(0, cos phi)`` and swing lift up to ``0.5 max(0, -cos phi)`` per
-leg, the best setting of ``benchmarks/minitaur_gap.py``'s family found for the nominal 4.5 kg
-robot (the middle of the mass range) on a finer grid: the trot an engineer would tune for the
-robot on the bench (``benchmarks/minitaur_gap.py --tune-mass 4.5`` repeats the search). On its
-own it returns less the lighter the base. The swing action scales each leg's swing
-amplitude (as in PMTG, Iscen et al. 2018, the policy modulates a trajectory generator), so the
-best mass-aware gait is a constant action per mass; the extension action is a plain per-leg
-offset, free to react at any phase.
+Why a reference gait: a trot learnt from scratch takes far more samples than nsrl's runs of a few
+10^5 steps. So the policy acts on a built-in open-loop trot: swing ``0.3 sin(phi)``, stance
+extension up to ``0.15 max(0, cos phi)`` and swing lift up to ``0.5 max(0, -cos phi)`` per leg,
+the best setting of ``studies/minitaur_gap.py``'s family for the nominal 4.5 kg robot (the
+middle of the mass range): the trot an engineer would tune for the robot on the bench
+(``studies/minitaur_gap.py --tune-mass 4.5`` repeats the search). The swing action scales each
+leg's swing amplitude (as in PMTG, Iscen et al. 2018, the policy modulates a trajectory
+generator), so the best mass-aware gait is a constant action per mass; the extension action is a
+plain per-leg offset, free to react at any phase. All three ``reference_*`` at 0 leave a plain leg
+pose around standing.
 
-How it got here (the README's Minitaur section has the numbers): a stepping-in-place reference
-with swing offsets (SAC did not learn to walk on it in 3x10^4 steps), then this trot with swing
-offsets held for each 20 ms control step (in 3-5x10^4 steps SAC fell below the trot it started
-from), then the amplitude action and the reference following the clock at every physics step, then
-the stiffer motors.
-``reference_swing=0, reference_stance=0, reference_lift=0.4, swing_action="offset",
-swing_range=0.7, extension_range=0.5`` is close to the first version (its reference was held for
-the control step). All three ``reference_*`` at 0 leave a plain leg pose around standing.
+The measurements behind these choices, and the env's earlier versions, are in
+``docs/envs/minitaur.md`` and ``docs/history/minitaur.md``.
 
 One pybullet client per env instance (DIRECT mode, no GUI), created at the first ``reset`` and
 released by ``close``; the URDF is loaded once per client and every reset restores a saved,

@@ -21,8 +21,8 @@ unit round-off), and, worse, it inherits the window's own loss of orthogonality 
 ``||Sigma|| / ||lambda||`` (removed over kept norm, eq. 18 notation). That factor exceeds 1 whenever
 the projection removes more than half of the gradient's energy, and since each new ``lambda``
 joins the window the error compounds geometrically: on a stream of gradients that mostly lie in a
-low-dimensional subspace (plausible for consecutive RL minibatches) one pass reached cosines of ~1
-within 150-300 steps in float32 *and* in float64 (float64 only delays it; see tests/test_ogd.py).
+low-dimensional subspace (plausible for consecutive RL minibatches) one pass drifts to cosines
+near 1 in float32 *and* in float64 (float64 only delays it; see tests/test_ogd.py).
 Two measures, both leaving exact-arithmetic eq. 13 unchanged:
 
 * the window and the projection are float64 (``u ~ 1e-16`` instead of ``6e-8``);
@@ -39,9 +39,9 @@ Two measures, both leaving exact-arithmetic eq. 13 unchanged:
   ("twice is enough", Giraud et al. 2005) when the first removed more than half of the energy,
   ``||lambda||^2 < ||g||^2 / 2`` (the Daniel-Gragg-Kaufman-Stewart criterion; below it the
   amplification factor is <= 1); ``"always"`` makes the second pass unconditional; ``"never"`` is
-  the literal one-pass formula. In SAC on Nav2D the projection removes about half of the gradient's
-  norm on average, so "auto" took the second pass in about 90% of the updates, four reads of the
-  window instead of two; "gram" gives the same orthogonality at the cost of one pass.
+  the literal one-pass formula. Where the projection removes half of a gradient's norm or more
+  (as in SAC: docs/ogd.md), "auto" takes the second pass on most steps, four reads of the window
+  instead of two; "gram" gives the same orthogonality at the cost of one pass.
 
 The float64 ``lambda`` is what is enqueued; its float32 rounding is what lands in the parameters (a
 relative perturbation of ~6e-8 per step that does not accumulate, because the window keeps the

@@ -10,7 +10,7 @@ Phases, each with a progress bar on a terminal (plain lines otherwise):
 3. ``autoencoder``: enc/dec on the paired buffer with ``w_ae L_ae + w_sim L_sim + w_recon L_recon``
    (eq. 7-9, Algorithm 1 step 3), plus two additions that are not in the paper, each switched
    off by a zero weight: a variance floor on ``u`` (``w_var``) and a same-task swap loss
-   (``w_swap``); :class:`TDEConfig` says why, with measurements.
+   (``w_swap``); :class:`TDEConfig` says why (``docs/tde.md`` has the measurements).
 
 Where the paper is silent we chose, and say so in :class:`TDEConfig`: the ring pairing, the
 least-squares GAN loss, generators that keep ``(s, a)``, ``s' - s`` in place of ``s'``, separate
@@ -56,9 +56,8 @@ class TDEConfig:
 
     The paper's appendix of hyperparameters is not available: every default below is our choice,
     with its reason. Those marked "not in the paper" are additions, each off with a weight of 0 or
-    a flag; "measured" refers to fits of ``nsrl/Nav2D-v0`` (8 tasks x 2000 transitions, seed 0,
-    linear probe on 20 fresh tasks) and of a toy env ``s' = s + a + v``. With the defaults that
-    Nav2D fit takes about two minutes on one CPU thread.
+    a flag. The measurements behind the defaults (fits of ``nsrl/Nav2D-v0`` and of a toy env
+    ``s' = s + a + v``) are in ``docs/tde.md``.
     """
 
     tasks: int = 8
@@ -77,19 +76,18 @@ class TDEConfig:
     chain, at N CycleGANs (not N(N-1)/2); at most ``tasks`` pairs. ``random``: distinct pairs drawn
     uniformly from all N(N-1)/2 (need not connect the tasks)."""
     gan_steps: int = 1000
-    """Optimiser steps of each pair's CycleGAN (one G step and one D step each). On the toy env
-    the generators match the other task's dynamics after about 400 steps at ``gan_lr``."""
+    """Optimiser steps of each pair's CycleGAN (one G step and one D step each)."""
     ae_steps: int = 4000
-    """Optimiser steps of the auto-encoder. Measured on Nav2D: 8000 steps probe no better."""
+    """Optimiser steps of the auto-encoder (more did not probe better on Nav2D)."""
     batch_size: int = 128
     """Minibatch size of both phases (for the CycleGAN: per task). Compute-bound on a CPU."""
     gan_lr: float = 1e-3
-    """Adam learning rate of generators and discriminators. CycleGAN's 2e-4 had not converged
-    within a few hundred steps on the toy env (its generators moved the wrong way)."""
+    """Adam learning rate of generators and discriminators; higher than CycleGAN's 2e-4, which was
+    too slow for the step budget of ``gan_steps``."""
     gan_beta1: float = 0.5
     """Adam beta1 for the CycleGAN (CycleGAN's: less momentum steadies the adversarial game)."""
     ae_lr: float = 1e-3
-    """Adam learning rate of the encoder and decoder (measured: 3e-3 probes worse on Nav2D)."""
+    """Adam learning rate of the encoder and decoder."""
     gan_loss: str = "lsgan"
     """``lsgan`` (least squares, Mao et al. 2017; CycleGAN's own choice, steadier) or ``bce``
     (eq. 11's log loss, with the non-saturating generator loss)."""
@@ -98,55 +96,50 @@ class TDEConfig:
     gen_keeps_sa: bool = True
     """Generators copy ``(s, a)`` and rewrite ``(r, s')``: the paper's paired transitions are "the
     same transitions but [with] different v" (same state and action, the other task's outcome).
-    ``False`` lets them rewrite all of ``tau`` (a plain CycleGAN): on Nav2D its generators move
-    ``s`` too (state distributions differ between tasks), eq. 8 then makes ``u`` drop the state,
-    and the probe fell from 0.63 to 0.35."""
+    ``False`` lets them rewrite all of ``tau`` (a plain CycleGAN): where state distributions differ
+    between tasks its generators move ``s`` too, and eq. 8 then makes ``u`` drop the state."""
     gen_hidden: tuple[int, ...] = (128, 128)
     """Hidden layers of each generator (a residual MLP starting at the identity)."""
     disc_hidden: tuple[int, ...] = (128, 128)
     """Hidden layers of each discriminator."""
     u_dim: int = 64
     """Size of the time-invariant code ``u``. It must hold what paired transitions share, at least
-    ``(s, a)``; a small ``u`` leaves task-independent detail to ``v`` or unreconstructed (Nav2D,
-    whose ``(s, a)`` has 44 dimensions: probe 0.39 at 16, 0.52 at 44, 0.63 at 64)."""
+    ``(s, a)``; a small ``u`` leaves task-independent detail to ``v`` or unreconstructed (Nav2D's
+    ``(s, a)`` has 44 dimensions)."""
     v_dim: int | None = None
     """Size of the task embedding ``v``; ``None`` = the number of hidden parameters (the smallest
-    code that can hold them, which leaves ``v`` no room for other detail). Measured: on
-    Pendulum-v1's mass one number probes at r2_v -0.54 and 4 at 0.54-0.70 (two fit seeds), while
-    on its gravity one number probes at 0.95; the README's TDE section has the commands."""
+    code that can hold them, which leaves ``v`` no room for other detail). Some hidden
+    parameters need a wider ``v``: Pendulum-v1's mass does, its gravity does not
+    (``docs/tde.md``)."""
     ae_hidden: tuple[int, ...] = (256, 256)
     """Hidden layers of the encoder's two trunks and of the decoder."""
     split_encoder: bool = True
     """Separate encoder trunks for ``u`` and ``v`` (not in the paper, which only says ``enc(tau) =
     (u, v)``). With one shared trunk, eq. 8's pull on ``u`` also strips the shared features of what
-    differs between paired transitions -- the very task information ``v`` needs: on Nav2D the probe
-    was 0.11 shared and 0.62 split."""
+    differs between paired transitions -- the very task information ``v`` needs."""
     delta_next: bool = True
     """Encode ``s' - s`` instead of ``s'`` (an invertible linear change of ``tau``'s coordinates,
-    done inside the model; see :class:`~nsrl.tde.networks.Normalizer`). Measured: a supervised MLP
-    predicts Nav2D's current from one transition with R^2 below 0.35 per dimension on raw ``tau``
-    and 0.94-0.98 on this form."""
+    done inside the model; see :class:`~nsrl.tde.networks.Normalizer`). Where the hidden
+    parameter shows in the change of the state rather than in the state, this form exposes it."""
     w_ae: float = 1.0
     """Weight of ``L_ae`` (eq. 9, reconstruction from ``(u, v)``)."""
     w_sim: float = 10.0
     """Weight of ``L_sim`` (eq. 8, paired transitions share ``u``). It is what pushes the task out
-    of ``u`` and into ``v``: at 1 (with a perfect generator on the toy env) ``u`` still carried the
-    task; at 10 it did not; at 0 on Nav2D the probe is -0.09 instead of 0.62."""
+    of ``u`` and into ``v``; at 0 ``v`` does not carry the task."""
     w_recon: float = 1.0
     """Weight of ``L_recon`` (eq. 7, reconstruction from ``(u, 0)``); with eq. 9 it keeps ``u``
     informative, so eq. 8 cannot be met by a constant ``u``."""
     w_var: float = 1.0
     """Weight of a variance floor on ``u`` (not in the paper; see
     :func:`~nsrl.tde.losses.variance_floor`). Eq. 8 on ``u`` can be lowered by shrinking ``u``,
-    which the decoder undoes: without the floor Nav2D's ``u`` shrank to a batch std of 0.2 and its
-    reconstruction error doubled (the probe of ``v`` was about the same). 0 = off."""
+    which the decoder undoes at the cost of a worse reconstruction; the floor keeps ``u``'s scale.
+    0 = off."""
     var_target: float = 1.0
     """The per-dimension batch standard deviation of ``u`` the floor asks for."""
     w_swap: float = 1.0
     """Weight of the same-task swap loss (not in the paper; see :func:`~nsrl.tde.losses.swap_loss`):
     ``dec(u(tau), v(tau'))`` must rebuild ``tau`` for ``tau'`` another transition of the same fixed
-    task, so ``v`` describes the task rather than the transition. On the toy env with a perfect
-    generator the probe was 0.46 without it and 0.997 with it. 0 = off."""
+    task, so ``v`` describes the task rather than the transition. 0 = off."""
     sim_on: str = "u"
     """Where eq. 8 is measured: ``u`` (as the paper writes) or ``decoded`` (``dec(u, 0)`` against
     ``dec(u', 0)``, which is scale-free but leaves ``u`` itself free to keep the task)."""
