@@ -260,6 +260,7 @@ def test_stats_and_views_over_several_tensors() -> None:
         opt.step()
         stats = opt.last_stats
         assert 0.0 < float(stats["removed_frac"]) < 1.0
+        assert float(opt.removed_frac()) == float(stats["removed_frac"])  # what the agents log
         assert float(stats["grad_norm"]) == pytest.approx(float(g.norm()), rel=1e-12)
         kept = float(_flat_grad(model).norm() / g.norm())
         assert float(stats["kept_frac"]) == pytest.approx(kept, rel=1e-5)

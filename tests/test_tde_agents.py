@@ -56,3 +56,23 @@ def test_reusing_a_fitted_tde_file_and_shape_mismatch(tmp_path):
     p = nsrl("train", "--env", "nsrl/Nav2D-v0", "--agent", "tde", "--steps", 200,
              "--out", tmp_path / "bad", "--set", f"tde.file='{out / 'tde.pt'}'", check=False)
     assert p.returncode == 2 and "obs" in p.stderr and not (tmp_path / "bad").exists()
+
+
+def tb_scalars(run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run / "tb"))
+    acc.Reload()
+    return {tag: [e.value for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+
+
+def test_ogd_logs_the_share_of_the_gradient_it_removes(tmp_path):
+    for agent in ("tde-ogd", "tde"):
+        nsrl("train", *PENDULUM, "--agent", agent, "--steps", 400, "--out", tmp_path / agent, *TINY_TDE,
+             *FAST, "--set", "train.log_every=100")
+    logged = tb_scalars(tmp_path / "tde-ogd")
+    for net in ("actor", "critic"):
+        values = logged[f"ogd/removed_frac_{net}"]
+        assert len(values) == 4  # steps 100, 200, 300, 400: updates start at step 100
+        assert all(0.0 < v < 1.0 for v in values), values  # a window of 3 removes some, never all
+    assert not [t for t in tb_scalars(tmp_path / "tde") if t.startswith("ogd/")]  # tde has no OGD

@@ -229,6 +229,14 @@ class SlidingWindowOGD(torch.optim.Optimizer):
             return self._dirs[:n].clone()
         return torch.cat([self._dirs[ptr : self.window], self._dirs[:ptr]])
 
+    def removed_frac(self) -> torch.Tensor:
+        """Share of the last step's gradient norm the projection removed, ``1 - ||lambda|| / ||g||``
+        (0 for a zero gradient; 1 for a skipped direction), as a 0-d tensor; never syncs."""
+        g_sq, lam_sq, keep = self._last
+        has_g = g_sq > 0
+        kept = (torch.where(keep, lam_sq, 0.0) / torch.where(has_g, g_sq, 1.0)).sqrt()
+        return torch.where(has_g, 1.0 - kept, 0.0)
+
     @property
     def last_stats(self) -> dict[str, torch.Tensor]:
         """Diagnostics of the last step as 0-d tensors (derived lazily; :meth:`step` never syncs).
@@ -240,14 +248,12 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         passes done: 0 for ``window=0``, 1 or 2) and ``window`` (the count after the step).
         """
         g_sq, lam_sq, keep = self._last
-        has_g = g_sq > 0
-        applied_sq = torch.where(keep, lam_sq, 0.0)
-        kept = torch.where(has_g, (applied_sq / torch.where(has_g, g_sq, 1.0)).sqrt(), 0.0)
+        removed = self.removed_frac()
         return {
             "grad_norm": g_sq.sqrt(),
             "proj_norm": lam_sq.sqrt(),
-            "kept_frac": kept,
-            "removed_frac": torch.where(has_g, 1.0 - kept, 0.0),
+            "kept_frac": torch.where(g_sq > 0, 1.0 - removed, 0.0),
+            "removed_frac": removed,
             "skipped": ~keep,
             "passes": torch.tensor(self._last_passes),
             "window": self._count.clone(),
