@@ -74,5 +74,6 @@ def test_ogd_logs_the_share_of_the_gradient_it_removes(tmp_path):
     for net in ("actor", "critic"):
         values = logged[f"ogd/removed_frac_{net}"]
         assert len(values) == 4  # steps 100, 200, 300, 400: updates start at step 100
-        assert all(0.0 < v < 1.0 for v in values), values  # a window of 3 removes some, never all
+        assert values[0] == 0.0  # the one update by step 100 met an empty window
+        assert all(0.0 < v < 1.0 for v in values[1:]), values  # a window of 3 removes some, not all
     assert not [t for t in tb_scalars(tmp_path / "tde") if t.startswith("ogd/")]  # tde has no OGD
