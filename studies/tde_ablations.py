@@ -1,0 +1,115 @@
+"""What each of TDE's choices buys: fit a TDE per variant of ``TDEConfig`` and probe it.
+
+Every variant is the default fit (8 tasks x 2000 random-policy transitions, seed ``--seed``) with
+one field changed; each fitted model is scored by ``nsrl tde probe``'s linear probe under several
+probe seeds (``--probe-seeds``, ``--probe-tasks`` fresh tasks each), so the spread of the probe
+itself shows beside the effect of the change. Results are appended to ``--out`` (JSON lines) and a
+variant already there is skipped, so an interrupted study resumes where it stopped.
+
+    OMP_NUM_THREADS=1 .venv/bin/python studies/tde_ablations.py --out results/tde_ablations/nav2d.jsonl
+    OMP_NUM_THREADS=1 .venv/bin/python studies/tde_ablations.py --variants baseline w_sim=0 --out X.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from nsrl.cli.args import OneLineParser, key_values
+from nsrl.envs import make_env
+from nsrl.errors import UsageError
+from nsrl.tde.fit import config_from_dict, fit_tde
+from nsrl.tde.probe import probe
+
+#: name -> TDEConfig fields changed from the defaults ("baseline" changes nothing).
+VARIANTS: dict[str, dict[str, Any]] = {
+    "baseline": {},
+    "w_sim=0": {"w_sim": 0.0},
+    "cyclegan=false": {"cyclegan": False},
+    "gen_keeps_sa=false": {"gen_keeps_sa": False},
+    "split_encoder=false": {"split_encoder": False},
+    "delta_next=false": {"delta_next": False},
+    "w_var=0": {"w_var": 0.0},
+    "w_swap=0": {"w_swap": 0.0},
+    "u_dim=16": {"u_dim": 16},
+    "u_dim=44": {"u_dim": 44},
+    "ae_steps=8000": {"ae_steps": 8000},
+    "ae_lr=3e-3": {"ae_lr": 3e-3},
+}
+
+
+def run_variant(name: str, args: argparse.Namespace) -> dict[str, Any]:
+    cfg = config_from_dict({**VARIANTS[name], **key_values(args.set, "--set")})
+    env = make_env(args.env, hidden=args.hidden or None)
+    t0 = time.perf_counter()
+    model, report = fit_tde(env, cfg, seed=args.seed, progress=False)
+    fit_s = time.perf_counter() - t0
+    probes = [probe(model, env, tasks=args.probe_tasks, seed=p) for p in args.probe_seeds]
+    env.close()
+    return {
+        "variant": name, "env": args.env, "hidden": args.hidden, "fit_seed": args.seed,
+        "fit_s": round(fit_s, 1), "env_steps": report["env_steps"], "probe_tasks": args.probe_tasks,
+        "probe_seeds": args.probe_seeds,
+        **{k: [round(p[k], 4) for p in probes] for k in ("r2_v", "r2_u", "r2_v_task_mean")},
+    }
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    lines = ["| variant | r2_v per probe seed | mean | r2_u mean | r2_v of task means, mean | fit s |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        v = ", ".join(f"{x:.2f}" for x in r["r2_v"])
+        lines.append(f"| {r['variant']} | {v} | {statistics.fmean(r['r2_v']):.2f} |"
+                     f" {statistics.fmean(r['r2_u']):.2f} | {statistics.fmean(r['r2_v_task_mean']):.2f} |"
+                     f" {r['fit_s']:.0f} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = OneLineParser(prog="tde_ablations.py", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--env", default="nsrl/Nav2D-v0")
+    ap.add_argument("--hidden", action="append", metavar="NAME=LOW:HIGH")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), metavar="NAME")
+    ap.add_argument("--set", action="append", metavar="KEY=VALUE", help="applied to every variant")
+    ap.add_argument("--seed", type=int, default=0, help="the fit's seed")
+    ap.add_argument("--probe-seeds", type=int, nargs="+", default=[2, 7, 11])
+    ap.add_argument("--probe-tasks", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", type=Path, required=True, help="JSON lines, appended; done variants skipped")
+    args = ap.parse_args()
+    unknown = [v for v in args.variants if v not in VARIANTS]
+    if unknown:
+        ap.error(f"unknown variant {unknown[0]!r}; choose from {', '.join(VARIANTS)}")
+    if args.seed < 0 or any(p < 0 for p in args.probe_seeds) or args.threads < 1:
+        ap.error("--seed and --probe-seeds must be >= 0, --threads >= 1")
+    try:
+        config_from_dict(key_values(args.set, "--set"))
+        make_env(args.env, hidden=args.hidden or None).close()
+    except UsageError as e:
+        ap.error(str(e))
+    torch.set_num_threads(args.threads)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    done = {}
+    if args.out.is_file():
+        done = {r["variant"]: r for r in map(json.loads, args.out.read_text().splitlines()) if r}
+    rows = []
+    for name in args.variants:
+        if name not in done:
+            row = run_variant(name, args)
+            with open(args.out, "a") as f:
+                f.write(json.dumps(row) + "\n")
+            done[name] = row
+            print(f"{name}: r2_v {row['r2_v']} ({row['fit_s']:.0f} s)", flush=True)
+        rows.append(done[name])
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()
