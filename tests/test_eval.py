@@ -121,3 +121,16 @@ def test_eval_bins_and_seed_refusals(pendulum_run):
     assert p.returncode == 2 and "--seed must be >= 0" in p.stderr
     p = nsrl("tde", "probe", "--run", pendulum_run, check=False)
     assert p.returncode == 2 and "has no TDE" in p.stderr
+
+
+def test_demo_picture_of_v_against_the_true_hidden_value(tmp_path):
+    from nsrl.demo import draw, track_current
+
+    run = tmp_path / "tde"
+    nsrl("train", *PENDULUM, "--agent", "tde-ogd", "--steps", 200, "--out", run, *FAST, *TINY_TDE)
+    track = track_current(run, episodes=2)
+    assert track["names"] == ["m"] and track["true"].shape == track["read"].shape == (400, 1)
+    assert np.all((track["true"] >= 0.5) & (track["true"] <= 2.0)) and np.isfinite(track["r2"]).all()
+    png = tmp_path / "demo.png"
+    draw(track, run, png, "test")
+    assert png.stat().st_size > 10_000

@@ -1,24 +1,39 @@
-"""``make demo``: a short ``tde-ogd`` training on Nav2D at high uncertainty, ending in its plot.
+"""``make demo``: what TDE does, in one picture, in a few minutes on a laptop's CPU.
 
-Algorithm 2 end to end: a TDE is fitted first (Algorithm 1, at a demo size), SAC then acts and
-learns on ``(s_t, v_t)`` with sliding-window OGD on its gradients, and the TDE's decomposition is
-probed on fresh tasks. Short on purpose (a few minutes on 2 CPU cores); the README's curves come
-from the longer runs whose commands it lists.
+Algorithm 2 end to end on Nav2D at high task dynamics and high task uncertainty (the current
+jumps to an independent new value about every 10 steps): a demo-sized TDE is fitted first
+(Algorithm 1), then ``tde-ogd`` trains briefly. The picture, ``OUT/demo.png``:
+
+* left: along a few deterministic episodes of the trained agent in the changing env, the true
+  hidden current beside the current read from the TDE's ``v`` (one transition at a time). ``v``
+  is put in m/s by an affine map fitted on fresh random-policy fixed tasks, never on the
+  episodes shown, so the picture is an out-of-sample probe;
+* right: the demo's short learning curve, over the shipped 3x10^4-step ``tde-ogd`` curves of the
+  Nav2D results (``results/nav2d_tde/``), which show where learning goes with a real budget.
+
+``OUT/demo.json`` holds the numbers it prints (the R^2 of the picture, the random-policy probe,
+the wall time).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
+from typing import Any
 
-from nsrl.agents.tde_ogd import TDE_FILE
-from nsrl.envs import make_env
+import numpy as np
+
 from nsrl.experiments.config import RunConfig
-from nsrl.experiments.figures import plot_runs
-from nsrl.experiments.runner import start
-from nsrl.tde import TDEModel
-from nsrl.tde.probe import probe
+from nsrl.experiments.figures import binned_curve, read_metrics, read_metrics_file
+from nsrl.experiments.probes import CodeLog
+from nsrl.experiments.rollout import evaluate
+from nsrl.experiments.runner import load_trained, start
+from nsrl.tde.probe import ols_apply, probe, r2_score, v_readout
+
+SHIPPED = Path(__file__).resolve().parents[2] / "results" / "nav2d_tde"
+EPISODE_SEED = 2024
 
 
 def demo_config(steps: int) -> RunConfig:
@@ -27,7 +42,7 @@ def demo_config(steps: int) -> RunConfig:
     cfg.env.dynamics, cfg.env.uncertainty = "high", "high"
     cfg.train.steps, cfg.train.seed = steps, 0
     cfg.train.checkpoint_every = steps
-    cfg.train.log_every = 1000
+    cfg.train.log_every = 500
     # One torch thread: on 2 cores shared with anything else, multi-threaded torch collapses.
     cfg.train.threads = 1
     fit = cfg.tde.fit  # a demo-sized fit: 8 tasks x 1000 transitions, a quarter of the GAN steps
@@ -35,23 +50,116 @@ def demo_config(steps: int) -> RunConfig:
     return cfg
 
 
+def track_current(run: Path, episodes: int) -> dict[str, Any]:
+    """The trained agent's own episodes: true current vs the current read from ``v`` (and the
+    random-policy probe of the same TDE on the same fresh tasks the readout is fitted on)."""
+    trained, _ = load_trained(run)
+    model = trained.agent.model  # type: ignore[attr-defined]
+    readout = v_readout(model, trained.make(), seed=1)
+    random_policy = probe(model, trained.make(), seed=1)
+    env = trained.make()
+    env.reset(seed=EPISODE_SEED)
+    log = CodeLog(model)
+    evaluate(trained.agent, env, episodes, hooks=[log])
+    true_TH = np.asarray(log.rows["hidden"])
+    read_TH = ols_apply(readout, np.asarray(log.rows["v"]))
+    return {"true": true_TH, "read": read_TH, "episode": np.asarray(log.rows["episode"]),
+            "names": list(trained.spec.hidden_names), "r2": r2_score(true_TH, read_TH),
+            "low": trained.spec.hidden_low, "high": trained.spec.hidden_high,
+            "probe": random_policy}
+
+
+def shipped_curves(edges: np.ndarray) -> np.ndarray | None:
+    """The shipped ``tde-ogd`` train curves, binned on ``edges`` (None outside a source checkout)."""
+    paths = sorted(SHIPPED.glob("tde-ogd-s*.csv"))
+    curves = [binned_curve(*read_metrics_file(path), edges) for path in paths]
+    return np.vstack(curves) if curves else None
+
+
+def draw(track: dict[str, Any], run: Path, png: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names, true_TH, read_TH = track["names"], track["true"], track["read"]
+    fig = plt.figure(figsize=(12, 5.2))
+    grid = fig.add_gridspec(len(names), 2, width_ratios=[1.7, 1])
+    t = np.arange(len(true_TH))
+    ends = np.flatnonzero(np.diff(track["episode"])) + 0.5
+    for h, name in enumerate(names):
+        ax = fig.add_subplot(grid[h, 0])
+        ax.plot(t, read_TH[:, h], ".", ms=2.5, color="tab:orange", alpha=0.6, label="read from v")
+        ax.step(t, true_TH[:, h], where="mid", color="black", lw=1.2, label="true (hidden)")
+        for x in ends:
+            ax.axvline(x, color="0.6", lw=0.8, ls="--")
+        ax.set_ylabel(name)
+        margin = 0.2 * (track["high"][h] - track["low"][h])
+        ax.set_ylim(track["low"][h] - margin, track["high"][h] + margin)
+        ax.set_title(f"{name}: R^2 {track['r2'][h]:.2f} along the agent's own episodes", fontsize=10)
+        ax.grid(alpha=0.3)
+        if h == 0:
+            ax.legend(loc="upper right", fontsize=8, ncols=2)
+        if h == len(names) - 1:
+            ax.set_xlabel("env step (dashed: episode ends)")
+    ax = fig.add_subplot(grid[:, 1])
+    steps, returns = read_metrics(run)
+    edges = np.linspace(0, 30_000, 16)
+    shipped = shipped_curves(edges)
+    centers = (edges[:-1] + edges[1:]) / 2
+    if shipped is not None:
+        mean, se = np.nanmean(shipped, axis=0), np.nanstd(shipped, axis=0) / np.sqrt(len(shipped))
+        label = f"tde-ogd, shipped 30k-step runs (seeds 0-{len(shipped) - 1})"
+        ax.plot(centers, mean, color="tab:blue", label=label)
+        ax.fill_between(centers, mean - se, mean + se, color="tab:blue", alpha=0.2)
+    if len(steps):
+        short = np.linspace(0, max(int(steps.max()), 1), 9)
+        ax.plot((short[:-1] + short[1:]) / 2, binned_curve(steps, returns, short), "o-", color="tab:orange",
+                label="tde-ogd, this demo")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("train episode return")
+    ax.set_title("learning curve", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.suptitle(title)
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("runs/demo"))
-    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--episodes", type=int, default=3, help="episodes drawn in the picture")
     args = ap.parse_args()
     t0 = time.time()
     cfg = demo_config(args.steps)
-    print(f"== tde-ogd on {cfg.env.id}: TDE fit, then {args.steps} RL steps", flush=True)
+    print(f"== tde-ogd on {cfg.env.id}: a TDE fit, then {args.steps} RL steps", flush=True)
     run = start(cfg, args.out / "tde-ogd", force=True)
-    model = TDEModel.load(run / TDE_FILE)
-    result = probe(model, make_env(cfg.env.id), seed=1)
-    png = plot_runs([run], args.out / "demo.png", title="tde-ogd on Nav2D, high uncertainty (demo budget)")
-    print(f"\ndemo done in {time.time() - t0:.0f}s")
-    print(f"  TDE probe on fresh tasks: r2_v = {result['r2_v']:.2f}, r2_u = {result['r2_u']:.2f}"
-          " (high r2_v, low r2_u = the current is in v, not in u)")
-    print(f"  run folder: {run}  (metrics.csv, config.toml, tde.pt, tde_report.json, tb/, checkpoints/)")
-    print(f"  learning curve: {png}")
+    t_train = time.time() - t0
+    print("== reading the current from v along the agent's own episodes", flush=True)
+    track = track_current(run, args.episodes)
+    random_probe = track["probe"]
+    png = args.out / "demo.png"
+    draw(track, run, png, "TDE on Nav2D (high dynamics, high uncertainty): the hidden current and v")
+    wall = time.time() - t0
+    numbers = {
+        "steps": args.steps, "episodes_drawn": args.episodes, "transitions_drawn": len(track["true"]),
+        "r2_along_episodes": dict(zip(track["names"], map(float, track["r2"]), strict=True)),
+        "probe_random_policy": {"r2_v": random_probe["r2_v"], "r2_u": random_probe["r2_u"],
+                                "seed": 1, "tasks": random_probe["tasks"]},
+        "seconds": {"fit_and_train": round(t_train, 1), "total": round(wall, 1)},
+    }
+    (args.out / "demo.json").write_text(json.dumps(numbers, indent=2) + "\n")
+    r2 = ", ".join(f"{k} {v:.2f}" for k, v in numbers["r2_along_episodes"].items())
+    print(f"\ndemo done in {wall:.0f} s (fit and training {t_train:.0f} s)")
+    print(f"  the current read from v along {len(track['true'])} steps of the agent's own episodes: R^2 {r2}")
+    print(f"  random-policy probe on fresh tasks: r2_v {random_probe['r2_v']:.2f},"
+          f" r2_u {random_probe['r2_u']:.2f} (high r2_v, low r2_u: the current is in v, not in u)")
+    print(f"  picture: {png}   numbers: {args.out / 'demo.json'}")
+    print(f"  run folder: {run}  (metrics.csv, config.toml, tde.pt, tb/, checkpoints/)")
     print(f"  evaluate it: .venv/bin/nsrl eval {run} --episodes 5")
 
 

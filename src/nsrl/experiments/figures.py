@@ -18,6 +18,11 @@ def read_metrics(run: Path, phase: str = "train") -> tuple[np.ndarray, np.ndarra
     path = run / "metrics.csv"
     if not path.is_file():
         raise UsageError(f"{run} holds no metrics.csv")
+    return read_metrics_file(path, phase)
+
+
+def read_metrics_file(path: Path, phase: str = "train") -> tuple[np.ndarray, np.ndarray]:
+    """``(step, return)`` arrays of the rows of ``phase`` in a ``metrics.csv``-shaped file."""
     steps, returns = [], []
     with open(path, newline="") as f:
         for row in csv.DictReader(f):

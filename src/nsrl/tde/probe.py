@@ -22,14 +22,32 @@ from nsrl.tde.networks import TDEModel
 PROBE_SEED_SALT = 0x9B0BE  # mixed into the seed so probe tasks differ from fitting tasks of the same seed
 
 
+def probe_seed(seed: int) -> int:
+    """The data seed of a probe seed (salted, so probe tasks differ from a same-seed fit's tasks)."""
+    return (int(seed) * 1_000_003 + PROBE_SEED_SALT) % (2**31 - 1)
+
+
+def ols_fit(x_NX: np.ndarray, y_NY: np.ndarray) -> np.ndarray:
+    """Least-squares ``coef`` of ``y ~ [x, 1]``, shape ``(X + 1, Y)``; apply with :func:`ols_apply`."""
+    a = np.hstack([x_NX, np.ones((len(x_NX), 1))]).astype(np.float64)
+    coef, *_ = np.linalg.lstsq(a, y_NY.astype(np.float64), rcond=None)
+    return coef
+
+
+def ols_apply(coef: np.ndarray, x_NX: np.ndarray) -> np.ndarray:
+    return np.hstack([x_NX, np.ones((len(x_NX), 1))]).astype(np.float64) @ coef
+
+
+def r2_score(y_true_NY: np.ndarray, y_pred_NY: np.ndarray) -> np.ndarray:
+    """Per-column ``R^2`` of predictions."""
+    resid = ((y_true_NY - y_pred_NY) ** 2).sum(axis=0)
+    total = ((y_true_NY - y_true_NY.mean(axis=0)) ** 2).sum(axis=0)
+    return 1.0 - resid / np.maximum(total, 1e-12)
+
+
 def ols_r2(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, y_test: np.ndarray) -> np.ndarray:
     """Per-column ``R^2`` on the test set of a least-squares fit ``y ~ [x, 1]`` on the train set."""
-    a_train = np.hstack([x_train, np.ones((len(x_train), 1))]).astype(np.float64)
-    a_test = np.hstack([x_test, np.ones((len(x_test), 1))]).astype(np.float64)
-    coef, *_ = np.linalg.lstsq(a_train, y_train.astype(np.float64), rcond=None)
-    resid = ((y_test - a_test @ coef) ** 2).sum(axis=0)
-    total = ((y_test - y_test.mean(axis=0)) ** 2).sum(axis=0)
-    return 1.0 - resid / np.maximum(total, 1e-12)
+    return r2_score(y_test, ols_apply(ols_fit(x_train, y_train), x_test))
 
 
 @torch.no_grad()
@@ -41,6 +59,23 @@ def encode_all(model: TDEModel, tau_NT: np.ndarray, chunk: int = 8192) -> tuple[
         us.append(u.numpy())
         vs.append(v.numpy())
     return np.concatenate(us).astype(np.float64), np.concatenate(vs).astype(np.float64)
+
+
+def v_readout(
+    model: TDEModel, env: EnvSource, tasks: int = 20, transitions: int = 200, seed: int = 0
+) -> np.ndarray:
+    """The affine map from ``v`` to the hidden parameter, fitted on fresh random-policy fixed tasks.
+
+    ``ols_apply(coef, v_NV)`` then reads any ``v`` (e.g. along an agent's own episodes) in the
+    hidden parameter's units. Tasks are drawn as :func:`probe` draws them (salted ``seed``).
+    """
+    ns = as_nonstationary(env)
+    data = collect_task_data(ns, tasks, max(transitions, 2), probe_seed(seed))
+    ns.set_task(None)
+    tau = data.tau_NMT[:, :transitions]
+    _, v_all = encode_all(model, tau.reshape(-1, tau.shape[-1]))
+    y = np.repeat(data.tasks_NH, tau.shape[1], axis=0)
+    return ols_fit(v_all, y)
 
 
 def probe(
@@ -73,8 +108,7 @@ def probe(
         raise UsageError(f"the probe needs at least 4 tasks (half to fit, half to score), got {tasks}")
     if transitions < 1:
         raise UsageError(f"the probe needs at least 1 transition per task, got {transitions}")
-    probe_seed = (int(seed) * 1_000_003 + PROBE_SEED_SALT) % (2**31 - 1)
-    data = collect_task_data(ns, tasks, max(transitions, 2), probe_seed)
+    data = collect_task_data(ns, tasks, max(transitions, 2), probe_seed(seed))
     ns.set_task(None)
     tau_NMT = data.tau_NMT[:, :transitions]
     n_fit = tasks // 2
