@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -29,6 +30,23 @@ from nsrl.cli.args import OneLineParser, key_values
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
 from nsrl.errors import UsageError
+from nsrl.experiments.rollout import Rollout, ZeroActionAgent
+from nsrl.nn import mlp
+
+
+class GaussianActions(ZeroActionAgent):
+    """Small random actions: ``N(0, std)`` per dimension, clipped to the action bounds."""
+
+    name = "gaussian-actions"
+
+    def __init__(self, env: gym.Env, std: float, seed: int) -> None:
+        super().__init__(env)
+        self.space, self.std = env.action_space, std
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, explore: bool = True) -> np.ndarray:
+        a = self.rng.normal(0.0, self.std, self.space.shape)
+        return np.clip(a, self.space.low, self.space.high).astype(self.space.dtype)
 
 
 def features(obs: np.ndarray, clock: bool) -> np.ndarray:
@@ -54,8 +72,7 @@ def mlp_probe(x: np.ndarray, y: np.ndarray, fit: np.ndarray, seed: int, iters: i
     xs = torch.as_tensor((x - mu) / sd, dtype=torch.float32)
     ys = torch.as_tensor((y - y_mu) / y_sd, dtype=torch.float32)
     x_fit, y_fit = xs[torch.as_tensor(fit)], ys[torch.as_tensor(fit)]
-    net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], 128), torch.nn.ReLU(), torch.nn.Linear(128, 128),
-                              torch.nn.ReLU(), torch.nn.Linear(128, y.shape[1]))
+    net = mlp(x.shape[1], y.shape[1], [128, 128])
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     for _ in range(iters):
         idx = torch.randint(0, len(x_fit), (256,))
@@ -95,21 +112,19 @@ def main() -> None:
     except (UsageError, TypeError) as e:
         ap.error(str(e))
     clock = isinstance(env.unwrapped, MinitaurEnv)
-    rng = np.random.default_rng(args.seed)
     obs_list, hidden, episode = [], [], []
-    env.reset(seed=args.seed)
+    roll = Rollout(GaussianActions(env, args.action_std, args.seed), env, explore=True, learn=False)
+    roll.reset(seed=args.seed)
     for e in range(args.episodes):
-        n, done = 0, False
-        while not done:
-            a = np.clip(rng.normal(0.0, args.action_std, env.action_space.shape), env.action_space.low,
-                        env.action_space.high).astype(env.action_space.dtype)
-            obs, _, terminated, truncated, info = env.step(a)
-            done, n = terminated or truncated, n + 1
-            if n > args.skip and not done:
-                obs_list.append(obs)
-                hidden.append(info["hidden"])
+        while True:
+            t = roll.step()
+            if t.done:
+                break
+            if roll.episode_length > args.skip:
+                obs_list.append(t.next_obs)
+                hidden.append(t.next_info["hidden"])
                 episode.append(e)
-        env.reset()
+        roll.reset()
     env.close()
     x, y, ep = np.array(obs_list, dtype=np.float64), np.array(hidden, dtype=np.float64), np.array(episode)
     fit = ep < args.episodes * 3 // 4

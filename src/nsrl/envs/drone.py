@@ -18,7 +18,7 @@ velocity, a transition ``(s, a, s')`` reveals the wind through the change of pos
 ``velocity="ground"`` (what a GPS state estimator gives) the wind shows up as an acceleration the
 next observation already reflects, velocity feedback absorbs most of it, and at steady state
 ``ground velocity - thrust / drag`` spells the wind out in one observation; a scripted planner then
-gains little from knowing the wind (``benchmarks/drone_gap.py``), which is why it is not the default.
+gains little from knowing the wind (``studies/drone_gap.py``), which is why it is not the default.
 
 Attitude: a quadcopter tilts its thrust vector to accelerate, so roll and pitch are those of the
 body whose z axis points along ``thrust + g`` (the thrust the controller produces; drag acts on the

@@ -13,7 +13,7 @@ how fast it closes on an obstacle -- while a transition ``(s, a, s')`` reveals t
 the change of the goal- and obstacle-relative positions, which is what the paper's task embedding
 needs. Obstacles run on fixed ground tracks and do not drift. The defaults (current up to 1.5x the
 top speed, a 1.3 s response time, 35 obstacles) are where planning with the true current clearly
-beats planning without it (``benchmarks/nav2d_gap.py``).
+beats planning without it (``studies/nav2d_gap.py``).
 
 Reward is the paper's: the per-step decrease of the goal distance, plus ``goal_bonus`` on arrival.
 It telescopes (a slow success earns what a fast one does), so success, collisions and the time
