@@ -20,8 +20,9 @@ from torch import nn
 from nsrl.cli.tde import add_tde_commands, run_tde_command
 from nsrl.envs import HiddenParam, NonStationary
 from nsrl.errors import UsageError
+from nsrl.experiments.config import RunConfig, from_dict
 from nsrl.tde import TDEConfig, TDEModel, collect_task_data, fit_tde, probe
-from nsrl.tde.fit import choose_pairs
+from nsrl.tde.fit import choose_pairs, config_from_dict
 from nsrl.tde.losses import (
     AEWeights,
     ae_loss,
@@ -235,7 +236,7 @@ def test_generator_starts_at_identity_and_keeps_state_action() -> None:
 
 def _model(obs_dim: int = 3, act_dim: int = 2, discrete: bool = False) -> TDEModel:
     torch.manual_seed(0)
-    m = TDEModel(obs_dim, act_dim, u_dim=4, v_dim=2, hidden=(16,), discrete=discrete, hidden_names=("g",))
+    m = TDEModel(obs_dim, act_dim, u_dim=4, v_dim=2, layers=(16,), discrete=discrete, hidden_names=("g",))
     m.normalizer.fit(np.random.default_rng(0).normal(size=(50, m.tau_dim)))
     return m.eval()
 
@@ -250,6 +251,21 @@ def test_save_load_round_trip(tmp_path: Path) -> None:
     for a, b in zip(m.encode(tau), m2.encode(tau), strict=True):
         assert torch.equal(a, b)
     torch.testing.assert_close(m2.normalizer.mean_T, m.normalizer.mean_T)
+
+
+def test_files_and_configs_of_earlier_versions_still_load(tmp_path: Path) -> None:
+    # Widths were called "hidden" before "hidden" came to mean the hidden parameter only.
+    m = _model()
+    path = m.save(tmp_path / "tde.pt")
+    payload = torch.load(path, weights_only=False)
+    payload["config"]["hidden"] = payload["config"].pop("layers")
+    torch.save(payload, tmp_path / "old.pt")
+    old = TDEModel.load(tmp_path / "old.pt")
+    assert old.layers == (16,) and old.config() == m.config()
+    cfg = config_from_dict({"ae_hidden": [32], "gen_hidden": [8, 8], "tasks": 3})
+    assert cfg.ae_layers == (32,) and cfg.gen_layers == (8, 8) and cfg.tasks == 3
+    run_cfg = from_dict(RunConfig, {"tde": {"fit": {"disc_hidden": [4]}}})
+    assert run_cfg.tde.fit.disc_layers == (4,)
 
 
 def test_load_errors(tmp_path: Path) -> None:
