@@ -2,8 +2,9 @@
 
 A ``tde-ogd`` or ``te-ogd`` run logs ``ogd/removed_frac_actor`` and ``ogd/removed_frac_critic``
 every ``train.log_every`` steps: the mean share of the gradient norm that the projection removed
-over the updates since the previous log line. This prints, per run and tag, the number of log
-points and their mean (every point but the first averages the same number of updates).
+over the updates since the previous log line. This prints, per run and tag, the mean over the log
+points after the first: each of those averages ``log_every`` updates, while the first covers only
+the updates since learning started (a few, and the very first meets an empty window).
 
     .venv/bin/python studies/ogd_removed.py runs/ogd_removed/tde-ogd-s0
 """
@@ -34,9 +35,11 @@ def main() -> None:
         if not have & set(TAGS):
             ap.error(f"{run} logged no OGD statistics (is it a tde-ogd or te-ogd run?)")
         for tag in TAGS:
-            values = [e.value for e in acc.Scalars(tag)] if tag in have else []
+            events = acc.Scalars(tag) if tag in have else []
+            values = [e.value for e in events[1:]]
             if values:
-                print(f"{run}  {tag}: mean {statistics.fmean(values):.3f} over {len(values)} log points"
+                print(f"{run}  {tag}: mean {statistics.fmean(values):.3f} over {len(values)} log points,"
+                      f" steps {events[1].step}-{events[-1].step}"
                       f" (min {min(values):.3f}, max {max(values):.3f})")
 
 
