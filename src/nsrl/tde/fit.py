@@ -78,7 +78,7 @@ class TDEConfig:
     gan_steps: int = 1000
     """Optimiser steps of each pair's CycleGAN (one G step and one D step each)."""
     ae_steps: int = 4000
-    """Optimiser steps of the auto-encoder (more did not probe better on Nav2D)."""
+    """Optimiser steps of the auto-encoder (how the probe responds to more: ``docs/tde.md``)."""
     batch_size: int = 128
     """Minibatch size of both phases (for the CycleGAN: per task). Compute-bound on a CPU."""
     gan_lr: float = 1e-3
