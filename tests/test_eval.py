@@ -134,3 +134,11 @@ def test_demo_picture_of_v_against_the_true_hidden_value(tmp_path):
     png = tmp_path / "demo.png"
     draw(track, run, png, "test")
     assert png.stat().st_size > 10_000
+
+
+def test_by_hidden_on_a_stationary_env_is_refused_before_playing(tmp_path):
+    run = tmp_path / "plain"
+    nsrl("train", "--env", "Pendulum-v1", "--steps", 200, "--out", run, *FAST)
+    p = nsrl("eval", run, "--by-hidden", check=False)
+    assert p.returncode == 2
+    assert p.stderr.strip() == "nsrl: error: --by-hidden needs an env with a hidden parameter"

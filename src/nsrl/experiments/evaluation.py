@@ -62,8 +62,7 @@ def returns_by_hidden(
 ) -> dict[str, list[dict[str, Any]]]:
     """Per hidden parameter: ``[{low, high, episodes, return_mean}]`` over equal-width bins."""
     wrapper = find_nonstationary(env)
-    if wrapper is None or not wrapper.hidden_names:
-        raise UsageError("--by-hidden needs an env with a hidden parameter")
+    assert wrapper is not None, "play() checks for the wrapper"
     out: dict[str, list[dict[str, Any]]] = {}
     for h, name in enumerate(wrapper.hidden_names):
         low, high = float(wrapper.hidden_low[h]), float(wrapper.hidden_high[h])
@@ -87,6 +86,9 @@ def play(
         raise UsageError(f"--episodes must be positive, got {episodes}")
     if bins < 1:
         raise UsageError(f"--bins must be >= 1, got {bins}")
+    wrapper = find_nonstationary(env)
+    if by_hidden and (wrapper is None or not wrapper.hidden_names):
+        raise UsageError("--by-hidden needs an env with a hidden parameter")
     log = HiddenLog()
     env.reset(seed=seed)
     results = evaluate(agent, env, episodes, hooks=[log])
