@@ -27,6 +27,7 @@ import time
 from typing import Any
 
 import numpy as np
+from scripted import goal_outcome, lifelong_means
 
 from nsrl.envs import make_env
 from nsrl.envs.drone import DRONE_RADIUS, DroneWindEnv
@@ -101,20 +102,9 @@ def evaluate(privileged: bool, episodes: int, seed: int, **make_kw: Any) -> dict
     """Mean return, success, collision rate and length over ``episodes`` lifelong episodes."""
     env = make_env("nsrl/DroneWind-v0", **make_kw)
     pilot = Pilot(env.unwrapped, privileged, env.hidden_names)  # type: ignore[arg-type]
-    stats: dict[str, list[float]] = {"return": [], "success": [], "collision": [], "length": []}
-    obs, info = env.reset(seed=seed)
-    for _ in range(episodes):  # lifelong: the wind process runs on across episodes
-        ret, n, done = 0.0, 0, False
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(pilot.act(obs, info["hidden"]))
-            ret, n, done = ret + float(reward), n + 1, terminated or truncated
-        outcome = (ret, info["is_success"], info["collision"] is not None, n)
-        for key, value in zip(stats, outcome, strict=True):
-            stats[key].append(float(value))
-        obs, info = env.reset()
+    result = lifelong_means(env, pilot.act, episodes, seed, goal_outcome)
     env.close()
-    return {key: float(np.mean(values)) for key, values in stats.items()}
-
+    return result
 
 SETTINGS: dict[str, dict[str, Any]] = {
     "changing wind (dynamics=high, uncertainty=high)": {"dynamics": "high", "uncertainty": "high"},

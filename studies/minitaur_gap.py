@@ -41,11 +41,13 @@ import time
 from typing import Any
 
 import numpy as np
+from scripted import lifelong_means
 
 from nsrl.cli.args import OneLineParser, key_values
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
 from nsrl.errors import UsageError
+from nsrl.experiments.rollout import Transition
 
 AMPLITUDES = (0.2, 0.3, 0.4, 0.5)  # A, rad of swing
 STANCE_EXTENSIONS = (0.0, 0.25, 0.5)  # E, rad added to a leg's extension in stance
@@ -109,19 +111,14 @@ def evaluate(choose: Any, episodes: int, seed: int, **make_kw: Any) -> dict[str,
     """Mean return, length, speed and falls of ``choose(mass) -> (A, E, L)`` over lifelong episodes."""
     env = make_env("nsrl/Minitaur-v0", env_kwargs=ENV_KWARGS, **make_kw)
     base: MinitaurEnv = env.unwrapped  # type: ignore[assignment]
-    stats: dict[str, list[float]] = {"return": [], "length": [], "speed": [], "fell": []}
-    _, info = env.reset(seed=seed)
-    for _ in range(episodes):
-        ret, n, done = 0.0, 0, False
-        while not done:
-            _, reward, terminated, truncated, info = env.step(trot(choose(info["hidden"][0]), base))
-            ret, n, done = ret + float(reward), n + 1, terminated or truncated
-        for key, value in zip(stats, (ret, n, info["x"] / (n * base.control_dt), terminated), strict=True):
-            stats[key].append(float(value))
-        _, info = env.reset()
-    env.close()
-    return {key: float(np.mean(v)) for key, v in stats.items()}
 
+    def outcome(t: Transition, ret: float, n: int) -> dict[str, float]:
+        return {"return": ret, "length": float(n), "speed": t.next_info["x"] / (n * base.control_dt),
+                "fell": float(t.terminated)}
+
+    result = lifelong_means(env, lambda obs, hidden: trot(choose(hidden[0]), base), episodes, seed, outcome)
+    env.close()
+    return result
 
 def main() -> None:
     ap = OneLineParser(prog="minitaur_gap.py", description=__doc__,

@@ -31,6 +31,7 @@ import time
 from typing import Any
 
 import numpy as np
+from scripted import goal_outcome, lifelong_means
 
 from nsrl.envs import make_env
 from nsrl.envs.nav2d import AGENT_RADIUS, Nav2DEnv
@@ -96,19 +97,9 @@ def evaluate(privileged: bool, episodes: int, seed: int, **make_kw: Any) -> dict
     """Mean return, success, collision rate and length over ``episodes`` lifelong episodes."""
     env = make_env("nsrl/Nav2D-v0", **make_kw)
     planner = Planner(env.unwrapped, privileged)  # type: ignore[arg-type]
-    stats: dict[str, list[float]] = {"return": [], "success": [], "collision": [], "length": []}
-    obs, info = env.reset(seed=seed)
-    for _ in range(episodes):
-        ret, n, done = 0.0, 0, False
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(planner.act(obs, info["hidden"]))
-            ret, n, done = ret + float(reward), n + 1, terminated or truncated
-        outcome = (ret, info["is_success"], info["collision"] is not None, n)
-        for key, value in zip(stats, outcome, strict=True):
-            stats[key].append(float(value))
-        obs, info = env.reset()
-    return {key: float(np.mean(values)) for key, values in stats.items()}
-
+    result = lifelong_means(env, planner.act, episodes, seed, goal_outcome)
+    env.close()
+    return result
 
 SETTINGS: dict[str, dict[str, Any]] = {
     "changing current (dynamics=high, uncertainty=high)": {"dynamics": "high", "uncertainty": "high"},

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pybullet as pb
 import pytest
-from conftest import FAST, nsrl
+from conftest import FAST, nsrl, rollout
 from gymnasium.utils.env_checker import check_env
 
 from nsrl.cli import main
@@ -21,16 +21,6 @@ HOVER = np.zeros(3, dtype=np.float32)
 DRONE = ["--env", "nsrl/DroneWind-v0"]
 
 
-def rollout(env: gym.Env, actions: np.ndarray, seed: int = 0) -> np.ndarray:
-    """Observations of one seeded episode under fixed actions (stops early if it ends)."""
-    obs, _ = env.reset(seed=seed)
-    out = [obs]
-    for a in actions:
-        obs, _, terminated, truncated, _ = env.step(a)
-        out.append(obs)
-        if terminated or truncated:
-            break
-    return np.array(out)
 
 
 def fly_to(env: DroneWindEnv, target: np.ndarray, steps: int = 300) -> tuple[bool, bool, dict, float]:

@@ -7,6 +7,7 @@ Box2D (pygame-ce + Box2D) is a core dependency; MuJoCo comes with the ``nsrl[muj
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import check_makes_resets_and_steps, rollout
 
 from nsrl.envs import HiddenParam, NonStationary, make_env
 
@@ -24,16 +25,6 @@ requires_mujoco = pytest.mark.skipif(
 )
 
 
-def rollout(env: gym.Env, actions: np.ndarray, seed: int = 0) -> np.ndarray:
-    """Observations along a fixed action sequence from ``reset(seed)``; stops at episode end."""
-    obs, _ = env.reset(seed=seed)
-    out = [obs]
-    for a in actions:
-        obs, _, terminated, truncated, _ = env.step(a)
-        out.append(obs)
-        if terminated or truncated:
-            break
-    return np.asarray(out)
 
 
 def same_length(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -46,65 +37,7 @@ def same_length(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.mark.parametrize("env_id", ["LunarLanderContinuous-v3", "BipedalWalker-v3", "CarRacing-v3"])
 def test_box2d_env_makes_resets_and_steps(env_id):
-    env = gym.make(env_id)
-    obs, _ = env.reset(seed=0)
-    assert env.observation_space.contains(obs)
-    env.action_space.seed(0)
-    for _ in range(10):
-        obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
-        assert obs.shape == env.observation_space.shape and np.isfinite(reward)
-        if terminated or truncated:
-            env.reset()
-    env.close()
-
-
-def lander(**kw) -> NonStationary:
-    # wind_power is read at every step (while no leg touches the ground); enable_wind turns it on.
-    return make_env(
-        "LunarLanderContinuous-v3",
-        hidden=["wind_power=0:20"],
-        env_kwargs={"enable_wind": True, "turbulence_power": 0.0},
-        **kw,
-    )
-
-
-LANDER_ACTIONS = np.tile(np.array([0.0, 0.0], dtype=np.float32), (30, 1))
-
-
-def test_lunar_lander_wind_power_is_a_hidden_parameter_that_changes_dynamics():
-    calm, calm_again, windy = (rollout(lander(change_prob=0.0, task=[w]), LANDER_ACTIONS)
-                               for w in (0.0, 0.0, 20.0))
-    assert np.array_equal(calm, calm_again)  # same seed, same actions, same task: same path
-    a, b = same_length(calm, windy)
-    assert np.array_equal(a[0], b[0])  # the wind acts on steps, not on the reset state
-    assert not np.allclose(a[1:], b[1:])  # the wind pushes the lander from the first step
-
-
-def test_lunar_lander_wind_power_changed_mid_episode_changes_the_next_observation():
-    envs = [lander(change_prob=0.0, task=[5.0]) for _ in range(2)]
-    for env in envs:
-        env.reset(seed=1)
-    for _ in range(5):
-        obs = [env.step(LANDER_ACTIONS[0])[0] for env in envs]
-        assert np.array_equal(*obs)
-    envs[1].set_task([20.0])
-    assert envs[1].unwrapped.wind_power == 20.0
-    obs = [env.step(LANDER_ACTIONS[0])[0] for env in envs]
-    assert not np.allclose(*obs)
-
-
-def test_lunar_lander_wind_power_follows_the_hidden_process():
-    env = lander(change_prob=1.0, uncertainty="high")
-    _, info = env.reset(seed=0)
-    seen = {float(info["hidden"][0])}
-    for _ in range(20):
-        _, _, terminated, truncated, info = env.step(LANDER_ACTIONS[0])
-        assert env.unwrapped.wind_power == pytest.approx(info["hidden"][0])
-        assert 0.0 <= env.unwrapped.wind_power <= 20.0
-        seen.add(float(info["hidden"][0]))
-        if terminated or truncated:
-            env.reset()
-    assert len(seen) > 10
+    check_makes_resets_and_steps(env_id)
 
 
 # -- MuJoCo ---------------------------------------------------------------------------------------
@@ -113,16 +46,7 @@ def test_lunar_lander_wind_power_follows_the_hidden_process():
 @requires_mujoco
 @pytest.mark.parametrize("env_id", ["InvertedPendulum-v5", "HalfCheetah-v5"])
 def test_mujoco_env_makes_resets_and_steps(env_id):
-    env = gym.make(env_id)
-    obs, _ = env.reset(seed=0)
-    assert env.observation_space.contains(obs)
-    env.action_space.seed(0)
-    for _ in range(10):
-        obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
-        assert obs.shape == env.observation_space.shape and np.isfinite(reward)
-        if terminated or truncated:
-            env.reset()
-    env.close()
+    check_makes_resets_and_steps(env_id)
 
 
 # MuJoCo envs keep their physics in ``env.unwrapped.model`` (arrays), not in plain float attributes

@@ -8,7 +8,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import FAST, nsrl
+from conftest import FAST, nsrl, rollout
 from gymnasium.utils.env_checker import check_env
 
 from nsrl.cli import main
@@ -20,16 +20,6 @@ from nsrl.experiments.config import load_config
 SHORT = ["--env", "nsrl/Minitaur-v0", "--env-kwarg", "max_steps=50"]
 
 
-def rollout(env: gym.Env, actions: np.ndarray, seed: int = 0) -> np.ndarray:
-    """Observations of one seeded episode under fixed actions (stops early if it ends)."""
-    obs, _ = env.reset(seed=seed)
-    out = [obs]
-    for a in actions:
-        obs, _, terminated, truncated, _ = env.step(a)
-        out.append(obs)
-        if terminated or truncated:
-            break
-    return np.array(out)
 
 
 ACTIONS = np.random.default_rng(0).uniform(-1, 1, size=(60, 8)).astype(np.float32)

@@ -5,23 +5,12 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import rollout
 from gymnasium.utils.env_checker import check_env
 
 from nsrl.envs import make_env
 from nsrl.envs.nav2d import Nav2DEnv
 from nsrl.errors import UsageError
-
-
-def rollout(env: gym.Env, actions: np.ndarray, seed: int = 0) -> np.ndarray:
-    """Observations of one seeded episode under fixed actions (stops early if it ends)."""
-    obs, _ = env.reset(seed=seed)
-    out = [obs]
-    for a in actions:
-        obs, _, terminated, truncated, _ = env.step(a)
-        out.append(obs)
-        if terminated or truncated:
-            break
-    return np.array(out)
 
 
 def steer(env: Nav2DEnv, target: np.ndarray, steps: int = 400) -> tuple[bool, bool, dict]:

@@ -48,6 +48,7 @@ import numpy as np
 import pybullet_data
 
 from nsrl.envs.bullet import import_pybullet
+from nsrl.envs.common import check_number
 from nsrl.envs.hidden import checked_hidden_value
 from nsrl.errors import UsageError
 
@@ -71,15 +72,6 @@ SETTLE_STEPS = 100  # physics steps standing still before the reset state is sav
 VEL_SCALE = 0.1  # observed joint and body rates are multiplied by this and clipped to +-RATE_CLIP
 RATE_CLIP = 5.0
 MAX_TILT_COS = 0.85  # fall: the base's up axis tilts below this cosine (about 32 degrees)
-
-
-def _check_number(name: str, value: Any, integer: bool = False, zero_ok: bool = False) -> Any:
-    """A finite number > 0 (>= 0 with ``zero_ok``), else a one-line UsageError naming ``name``."""
-    ok = isinstance(value, int | np.integer) if integer else isinstance(value, int | float | np.number)
-    if isinstance(value, bool) or not ok or not math.isfinite(value) or value < (0 if zero_ok else 1e-12):
-        kind = "an integer" if integer else "a number"
-        raise UsageError(f"{name} must be {kind} {'>=' if zero_ok else '>'} 0, got {value!r}")
-    return int(value) if integer else float(value)
 
 
 def leg_to_motor(swing_L: np.ndarray, extension_L: np.ndarray) -> np.ndarray:
@@ -165,32 +157,32 @@ class MinitaurEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise UsageError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
-        self.max_steps = _check_number("max_steps", max_steps, integer=True)
-        self.target_speed = _check_number("target_speed", target_speed)
-        self.speed_tolerance = _check_number("speed_tolerance", speed_tolerance)
-        self.alive_bonus = _check_number("alive_bonus", alive_bonus, zero_ok=True)
+        self.max_steps = check_number("max_steps", max_steps, integer=True)
+        self.target_speed = check_number("target_speed", target_speed)
+        self.speed_tolerance = check_number("speed_tolerance", speed_tolerance)
+        self.alive_bonus = check_number("alive_bonus", alive_bonus, zero_ok=True)
         if self.alive_bonus >= 1:
             raise UsageError(f"alive_bonus must be < 1, got {alive_bonus!r}")
-        self.energy_weight = _check_number("energy_weight", energy_weight, zero_ok=True)
-        self.drift_weight = _check_number("drift_weight", drift_weight, zero_ok=True)
-        self.gait_frequency = _check_number("gait_frequency", gait_frequency)
-        self.reference_swing = _check_number("reference_swing", reference_swing, zero_ok=True)
-        self.reference_stance = _check_number("reference_stance", reference_stance, zero_ok=True)
-        self.reference_lift = _check_number("reference_lift", reference_lift, zero_ok=True)
+        self.energy_weight = check_number("energy_weight", energy_weight, zero_ok=True)
+        self.drift_weight = check_number("drift_weight", drift_weight, zero_ok=True)
+        self.gait_frequency = check_number("gait_frequency", gait_frequency)
+        self.reference_swing = check_number("reference_swing", reference_swing, zero_ok=True)
+        self.reference_stance = check_number("reference_stance", reference_stance, zero_ok=True)
+        self.reference_lift = check_number("reference_lift", reference_lift, zero_ok=True)
         if swing_action not in ("amplitude", "offset"):
             raise UsageError(f"swing_action must be 'amplitude' or 'offset', got {swing_action!r}")
         self.swing_action = swing_action
-        self.swing_range = _check_number("swing_range", swing_range, zero_ok=True)
-        self.extension_range = _check_number("extension_range", extension_range, zero_ok=True)
-        self.kp = _check_number("kp", kp)
-        self.kd = _check_number("kd", kd, zero_ok=True)
-        self.max_torque = _check_number("max_torque", max_torque)
-        self.physics_dt = _check_number("physics_dt", physics_dt)
+        self.swing_range = check_number("swing_range", swing_range, zero_ok=True)
+        self.extension_range = check_number("extension_range", extension_range, zero_ok=True)
+        self.kp = check_number("kp", kp)
+        self.kd = check_number("kd", kd, zero_ok=True)
+        self.max_torque = check_number("max_torque", max_torque)
+        self.physics_dt = check_number("physics_dt", physics_dt)
         if self.physics_dt > 0.01:
             raise UsageError(f"physics_dt must be <= 0.01 s (the PD motors go unstable), got {physics_dt!r}")
-        self.action_repeat = _check_number("action_repeat", action_repeat, integer=True)
-        self.solver_iterations = _check_number("solver_iterations", solver_iterations, integer=True)
-        self.fall_height = _check_number("fall_height", fall_height, zero_ok=True)
+        self.action_repeat = check_number("action_repeat", action_repeat, integer=True)
+        self.solver_iterations = check_number("solver_iterations", solver_iterations, integer=True)
+        self.fall_height = check_number("fall_height", fall_height, zero_ok=True)
         self.frame_size = self._check_frame(frame_size)
         self.control_dt = self.physics_dt * self.action_repeat
         self.base_mass = sum(self.HIDDEN_PARAMS["base_mass"]) / 2  # the bare env runs at the middle
@@ -208,7 +200,7 @@ class MinitaurEnv(gym.Env):
             h, w = frame_size
         except (TypeError, ValueError):
             raise UsageError(f"frame_size must be a pair (height, width), got {frame_size!r}") from None
-        return _check_number("frame height", h, integer=True), _check_number("frame width", w, integer=True)
+        return check_number("frame height", h, integer=True), check_number("frame width", w, integer=True)
 
     # -- the simulation ---------------------------------------------------------------------------
     def _connect(self) -> int:
