@@ -30,7 +30,7 @@ class SACConfig:
     """SAC hyperparameters (defaults follow Haarnoja et al. 2018 and SB3)."""
 
     hidden_sizes: list[int] = field(default_factory=lambda: [256, 256])
-    """Units per hidden layer of the actor and of each Q-network."""
+    """Widths of the inner layers of the actor and of each Q-network."""
     batch_size: int = 256
     """Transitions per gradient step."""
     lr: float = 3e-4
