@@ -172,7 +172,8 @@ def cmd_envs(a: argparse.Namespace) -> int:
         for name, (low, high) in cls.HIDDEN_PARAMS.items():
             mark = "*" if name in cls.DEFAULT_HIDDEN else " "
             print(f"   {mark} {name} = {low:g}:{high:g}")
-    print("(* = varied by default; any gymnasium id works too, with --hidden NAME=LOW:HIGH)")
+    print("(* = varied by default; any gymnasium id works too: stationary as it is, non-stationary"
+          " with --hidden NAME=LOW:HIGH)")
     print(f"--dynamics presets (change probability): {DYNAMICS_PRESETS}")
     print(f"--uncertainty presets (autocorrelation): {UNCERTAINTY_PRESETS}")
     return 0
