@@ -1,13 +1,14 @@
 """What each of TDE's choices buys: fit a TDE per variant of ``TDEConfig`` and probe it.
 
-Every variant is the default fit (8 tasks x 2000 random-policy transitions, seed ``--seed``) with
-one field changed; each fitted model is scored by ``nsrl tde probe``'s linear probe under several
-probe seeds (``--probe-seeds``, ``--probe-tasks`` fresh tasks each), so the spread of the probe
-itself shows beside the effect of the change. Results are appended to ``--out`` (JSON lines) and a
-variant already there is skipped, so an interrupted study resumes where it stopped.
+Every variant is the default fit (8 tasks x 2000 random-policy transitions) with one field
+changed, fitted once per fit seed (``--seeds``); each fitted model is scored by ``nsrl tde
+probe``'s linear probe under several probe seeds (``--probe-seeds``), so the spread of the probe
+itself and of the fit show beside the effect of the change. Results are appended to ``--out``
+(JSON lines) and a (variant, fit seed) already there is skipped, so an interrupted study resumes
+where it stopped; ``--save-models DIR`` keeps every fitted model for later probes.
 
     OMP_NUM_THREADS=1 .venv/bin/python studies/tde_ablations.py --out results/tde_ablations/nav2d.jsonl
-    OMP_NUM_THREADS=1 .venv/bin/python studies/tde_ablations.py --variants baseline w_sim=0 --out X.jsonl
+    .venv/bin/python studies/tde_ablations.py --variants baseline --seeds 0 1 2 --out x.jsonl
 """
 
 from __future__ import annotations
@@ -44,28 +45,34 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 
 
-def run_variant(name: str, args: argparse.Namespace) -> dict[str, Any]:
+def run_variant(name: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
     cfg = config_from_dict({**VARIANTS[name], **key_values(args.set, "--set")})
     env = make_env(args.env, hidden=args.hidden or None)
     t0 = time.perf_counter()
-    model, report = fit_tde(env, cfg, seed=args.seed, progress=False)
+    model, report = fit_tde(env, cfg, seed=seed, progress=False)
     fit_s = time.perf_counter() - t0
-    probes = [probe(model, env, tasks=args.probe_tasks, seed=p) for p in args.probe_seeds]
+    if args.save_models is not None:
+        args.save_models.mkdir(parents=True, exist_ok=True)
+        model.save(args.save_models / f"{args.env.replace('/', '_')}-{name}-s{seed}.pt")
+    probes = [probe(model, env, tasks=args.probe_tasks, transitions=args.probe_transitions, seed=p)
+              for p in args.probe_seeds]
     env.close()
     return {
-        "variant": name, "env": args.env, "hidden": args.hidden, "fit_seed": args.seed,
+        "variant": name, "env": args.env, "hidden": args.hidden, "fit_seed": seed,
         "fit_s": round(fit_s, 1), "env_steps": report["env_steps"], "probe_tasks": args.probe_tasks,
-        "probe_seeds": args.probe_seeds,
+        "probe_transitions": args.probe_transitions, "probe_seeds": args.probe_seeds,
         **{k: [round(p[k], 4) for p in probes] for k in ("r2_v", "r2_u", "r2_v_task_mean")},
+        "r2_v_ci95": [[round(x, 4) for x in p["r2_v_ci95"]] for p in probes],
     }
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    lines = ["| variant | r2_v per probe seed | mean | r2_u mean | r2_v of task means, mean | fit s |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| variant | fit seed | r2_v per probe seed | mean | r2_u mean | r2_v of task means, mean"
+             " | fit s |",
+             "|---|---|---|---|---|---|---|"]
     for r in rows:
         v = ", ".join(f"{x:.2f}" for x in r["r2_v"])
-        lines.append(f"| {r['variant']} | {v} | {statistics.fmean(r['r2_v']):.2f} |"
+        lines.append(f"| {r['variant']} | {r['fit_seed']} | {v} | {statistics.fmean(r['r2_v']):.2f} |"
                      f" {statistics.fmean(r['r2_u']):.2f} | {statistics.fmean(r['r2_v_task_mean']):.2f} |"
                      f" {r['fit_s']:.0f} |")
     return "\n".join(lines)
@@ -78,17 +85,19 @@ def main() -> None:
     ap.add_argument("--hidden", action="append", metavar="NAME=LOW:HIGH")
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), metavar="NAME")
     ap.add_argument("--set", action="append", metavar="KEY=VALUE", help="applied to every variant")
-    ap.add_argument("--seed", type=int, default=0, help="the fit's seed")
-    ap.add_argument("--probe-seeds", type=int, nargs="+", default=[2, 7, 11])
-    ap.add_argument("--probe-tasks", type=int, default=40)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="fit seeds, one fit each")
+    ap.add_argument("--probe-seeds", type=int, nargs="+", default=[2, 7])
+    ap.add_argument("--probe-tasks", type=int, default=200)
+    ap.add_argument("--probe-transitions", type=int, default=100)
+    ap.add_argument("--save-models", type=Path, metavar="DIR", help="keep every fitted model here")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, required=True, help="JSON lines, appended; done variants skipped")
     args = ap.parse_args()
     unknown = [v for v in args.variants if v not in VARIANTS]
     if unknown:
         ap.error(f"unknown variant {unknown[0]!r}; choose from {', '.join(VARIANTS)}")
-    if args.seed < 0 or any(p < 0 for p in args.probe_seeds) or args.threads < 1:
-        ap.error("--seed and --probe-seeds must be >= 0, --threads >= 1")
+    if any(x < 0 for x in [*args.seeds, *args.probe_seeds]) or args.threads < 1:
+        ap.error("--seeds and --probe-seeds must be >= 0, --threads >= 1")
     try:
         config_from_dict(key_values(args.set, "--set"))
         make_env(args.env, hidden=args.hidden or None).close()
@@ -98,16 +107,18 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     done = {}
     if args.out.is_file():
-        done = {r["variant"]: r for r in map(json.loads, args.out.read_text().splitlines()) if r}
+        lines = [json.loads(line) for line in args.out.read_text().splitlines() if line.strip()]
+        done = {(r["variant"], r["fit_seed"]): r for r in lines}
     rows = []
     for name in args.variants:
-        if name not in done:
-            row = run_variant(name, args)
-            with open(args.out, "a") as f:
-                f.write(json.dumps(row) + "\n")
-            done[name] = row
-            print(f"{name}: r2_v {row['r2_v']} ({row['fit_s']:.0f} s)", flush=True)
-        rows.append(done[name])
+        for seed in args.seeds:
+            if (name, seed) not in done:
+                row = run_variant(name, seed, args)
+                with open(args.out, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+                done[name, seed] = row
+                print(f"{name}, fit seed {seed}: r2_v {row['r2_v']} ({row['fit_s']:.0f} s)", flush=True)
+            rows.append(done[name, seed])
     print(table(rows))
 
 

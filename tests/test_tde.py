@@ -38,7 +38,7 @@ from nsrl.tde.losses import (
     variance_floor,
 )
 from nsrl.tde.networks import Decoder, Discriminator, Encoder, Generator, Normalizer
-from nsrl.tde.probe import ols_r2
+from nsrl.tde.probe import crossfit_predictions, ols_r2, r2_score, task_bootstrap_r2
 
 
 # -- a toy env: s' = s + a + v, with s drawn afresh each (one-step) episode ---------------------------
@@ -380,10 +380,48 @@ def test_fit_rejects_a_stationary_env() -> None:
 def test_toy_decomposition_identifies_v() -> None:
     """On s' = s + a + v, v (not u) must carry the task: linear-probe R^2 on unseen tasks."""
     model, report = fit_tde(drift_env, TDEConfig(**TOY), seed=0, progress=False)
-    result = probe(model, drift_env(), tasks=12, transitions=100, seed=1)
+    result = probe(model, drift_env(), tasks=40, transitions=50, seed=1)
     assert result["r2_v"] > 0.9, result
     assert result["r2_u"] < 0.5, result
     assert report["losses"]["ae/sim"][-1] < report["losses"]["ae/sim"][0]
+    # The probe measures: another probe seed (other tasks) agrees, and each lies in the other's
+    # interval over task resamples.
+    other = probe(model, drift_env(), tasks=40, transitions=50, seed=2)
+    assert abs(other["r2_v"] - result["r2_v"]) < 0.05, (result, other)
+    lo, hi = result["r2_v_ci95"]
+    assert lo <= result["r2_v"] <= hi
+
+
+def test_crossfit_scores_every_task_out_of_fold_and_clips_to_the_bounds() -> None:
+    rng = np.random.default_rng(0)
+    y_NMH = np.repeat(rng.uniform(-1, 1, size=(200, 1, 1)), 20, axis=1)
+    z_NMZ = y_NMH + 0.1 * rng.normal(size=y_NMH.shape)
+    z_NMZ[3, 5, 0] = 10.0  # one wild code, as a rare transition can give
+    bounds = np.array([-1.0]), np.array([1.0])
+    clipped = crossfit_predictions(z_NMZ, y_NMH, 5, *bounds)
+    raw = crossfit_predictions(z_NMZ, y_NMH, 5)
+    assert np.all(np.abs(clipped) <= 1.0) and abs(raw[3, 5, 0]) > 5.0
+    r2_clipped = r2_score(y_NMH.reshape(-1, 1), clipped.reshape(-1, 1))[0]
+    r2_raw = r2_score(y_NMH.reshape(-1, 1), raw.reshape(-1, 1))[0]
+    assert r2_clipped > r2_raw + 0.03  # one transition no longer decides the score
+    # out of fold: a task's prediction does not depend on its own values
+    y2 = y_NMH.copy()
+    y2[0] += 5.0
+    wide = np.array([-10.0]), np.array([10.0])
+    np.testing.assert_allclose(crossfit_predictions(z_NMZ, y2, 5, *wide)[0],
+                               crossfit_predictions(z_NMZ, y_NMH, 5, *wide)[0])
+
+
+def test_task_bootstrap_interval_narrows_with_more_tasks() -> None:
+    rng = np.random.default_rng(1)
+
+    def width(n: int) -> float:
+        y = np.repeat(rng.uniform(-1, 1, size=(n, 1, 1)), 10, axis=1)
+        pred = y + 0.5 * rng.normal(size=y.shape)
+        r2 = task_bootstrap_r2(y, pred, np.random.default_rng(0), resamples=500)
+        return float(np.percentile(r2, 97.5) - np.percentile(r2, 2.5))
+
+    assert width(400) < 0.6 * width(40)
 
 
 # -- CLI ------------------------------------------------------------------------------------------
@@ -419,9 +457,13 @@ def test_cli_fit_probe_and_overwrite(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="--force"):
         _cli("tde", "fit", *env, "--tasks", "4", "--seed", "0", "--out", str(out))
     rc, text = _cli("tde", "probe", str(out), *env, "--seed", "1", "--tasks", "4", "--transitions", "10",
-                    "--json")
+                    "--folds", "2", "--json")
     result = json.loads(text)
-    assert rc == 0 and set(result["r2_v_per_dim"]) == {"g"} and result["test_tasks"] == 2
+    assert rc == 0 and set(result["r2_v_per_dim"]) == {"g"} and result["folds"] == 2
+    lo, hi = result["r2_v_ci95"]
+    assert lo <= hi and len(result["r2_u_ci95"]) == 2
+    with pytest.raises(UsageError, match="at least 2 tasks per fold"):
+        _cli("tde", "probe", str(out), *env, "--tasks", "9", "--folds", "5")
     with pytest.raises(UsageError, match="fitted for obs_dim=3"):
         _cli("tde", "probe", str(out), "--env", "nsrl/Nav2D-v0", "--seed", "1")
 
@@ -433,9 +475,9 @@ def test_cli_fit_and_probe_on_the_pybullet_envs(tmp_path: Path, env_id: str, nam
     rc, _ = _cli("tde", "fit", *env, "--tasks", "3", "--transitions", "40", "--seed", "0",
                  "--out", str(out), *_tiny_sets())
     rc2, text = _cli("tde", "probe", str(out), *env, "--seed", "1", "--tasks", "4", "--transitions", "20",
-                     "--json")
+                     "--folds", "2", "--json")
     result = json.loads(text)
-    assert rc == rc2 == 0 and set(result["r2_v_per_dim"]) == names and result["test_tasks"] == 2
+    assert rc == rc2 == 0 and set(result["r2_v_per_dim"]) == names and result["tasks"] == 4
 
 
 def test_cli_user_errors(tmp_path: Path) -> None:

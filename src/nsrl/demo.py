@@ -7,7 +7,8 @@ jumps to an independent new value about every 10 steps): a demo-sized TDE is fit
 * left: along a few deterministic episodes of the trained agent in the changing env, the true
   hidden current beside the current read from the TDE's ``v`` (one transition at a time). ``v``
   is put in m/s by an affine map fitted on fresh random-policy fixed tasks, never on the
-  episodes shown, so the picture is an out-of-sample probe;
+  episodes shown, and clipped to the current's bounds as the probe does, so the picture is an
+  out-of-sample probe;
 * right: the demo's short learning curve, over the shipped 3x10^4-step ``tde-ogd`` curves of the
   Nav2D results (``results/nav2d_tde/``), which show where learning goes with a real budget.
 
@@ -62,10 +63,11 @@ def track_current(run: Path, episodes: int) -> dict[str, Any]:
     log = CodeLog(model)
     evaluate(trained.agent, env, episodes, hooks=[log])
     true_TH = np.asarray(log.rows["hidden"])
-    read_TH = ols_apply(readout, np.asarray(log.rows["v"]))
+    low, high = trained.spec.hidden_low, trained.spec.hidden_high
+    read_TH = np.clip(ols_apply(readout, np.asarray(log.rows["v"])), low, high)  # as the probe reads v
     return {"true": true_TH, "read": read_TH, "episode": np.asarray(log.rows["episode"]),
             "names": list(trained.spec.hidden_names), "r2": r2_score(true_TH, read_TH),
-            "low": trained.spec.hidden_low, "high": trained.spec.hidden_high,
+            "low": low, "high": high,
             "probe": random_policy}
 
 

@@ -42,8 +42,9 @@ def add_tde_commands(subparsers: Any) -> None:
     p.add_argument("--run", type=Path, metavar="DIR",
                    help="instead: a trained TDE agent's run, scored along its own deterministic episodes")
     _add_env_flags(p, env_required=False)
-    p.add_argument("--tasks", type=int, default=20, help="fresh fixed tasks (half fit, half score)")
-    p.add_argument("--transitions", type=int, default=200, help="random-policy transitions per task")
+    p.add_argument("--tasks", type=int, default=200, help="fresh fixed tasks, scored by cross-fitting")
+    p.add_argument("--transitions", type=int, default=100, help="random-policy transitions per task")
+    p.add_argument("--folds", type=int, default=5, help="cross-fitting folds of whole tasks")
     p.add_argument("--episodes", type=int, default=20, help="with --run: episodes (even fit, odd score)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
@@ -121,14 +122,15 @@ def cmd_probe(a: argparse.Namespace) -> int:
     env = _make_env(a)
     obs_dim, act_dim, _ = space_dims(env)
     model = TDEModel.load(a.model, obs_dim=obs_dim, act_dim=act_dim)
-    result = probe(model, env, tasks=a.tasks, transitions=a.transitions, seed=_seed(a))
+    result = probe(model, env, tasks=a.tasks, transitions=a.transitions, seed=_seed(a), folds=a.folds)
     if a.json:
         print(json.dumps(result, indent=2))
     else:
         per = ", ".join(f"{k} {v:.3f}" for k, v in result["r2_v_per_dim"].items())
-        print(f"r2_v {result['r2_v']:.3f} ({per}); r2_u {result['r2_u']:.3f};"
+        lo, hi = result["r2_v_ci95"]
+        print(f"r2_v {result['r2_v']:.3f} [95% {lo:.3f}, {hi:.3f}] ({per}); r2_u {result['r2_u']:.3f};"
               f" r2_v_task_mean {result['r2_v_task_mean']:.3f}"
-              f" [{result['test_tasks']} test tasks x {result['transitions']} transitions]")
+              f" [{result['tasks']} tasks x {result['transitions']} transitions, {result['folds']} folds]")
     return 0
 
 

@@ -62,7 +62,7 @@ def encode_all(model: TDEModel, tau_NT: np.ndarray, chunk: int = 8192) -> tuple[
 
 
 def v_readout(
-    model: TDEModel, env: EnvSource, tasks: int = 20, transitions: int = 200, seed: int = 0
+    model: TDEModel, env: EnvSource, tasks: int = 200, transitions: int = 100, seed: int = 0
 ) -> np.ndarray:
     """The affine map from ``v`` to the hidden parameter, fitted on fresh random-policy fixed tasks.
 
@@ -78,24 +78,71 @@ def v_readout(
     return ols_fit(v_all, y)
 
 
+def crossfit_predictions(
+    z_NMZ: np.ndarray, y_NMH: np.ndarray, folds: int, low_H: np.ndarray | None = None,
+    high_H: np.ndarray | None = None,
+) -> np.ndarray:
+    """Out-of-fold least-squares predictions of ``y`` from ``z``, folds made of whole tasks.
+
+    Task ``n`` is in fold ``n % folds`` (tasks are drawn i.i.d., so this split is as random as any);
+    each fold is predicted by the map fitted on the other folds, so every task is scored by a map
+    that never saw it. With ``low_H``/``high_H`` the predictions are clipped to the hidden
+    parameter's bounds: the value is known to lie there, and a rare transition whose code lands far
+    outside the fitted region would otherwise dominate the squared error.
+    """
+    n, m = z_NMZ.shape[:2]
+    pred = np.empty(y_NMH.shape, dtype=np.float64)
+    fold_N = np.arange(n) % folds
+    for k in range(folds):
+        test = fold_N == k
+        coef = ols_fit(z_NMZ[~test].reshape(-1, z_NMZ.shape[-1]), y_NMH[~test].reshape(-1, y_NMH.shape[-1]))
+        pred[test] = ols_apply(coef, z_NMZ[test].reshape(-1, z_NMZ.shape[-1])).reshape(-1, m, y_NMH.shape[-1])
+    if low_H is not None and high_H is not None:
+        np.clip(pred, low_H, high_H, out=pred)
+    return pred
+
+
+def task_bootstrap_r2(
+    y_NMH: np.ndarray, pred_NMH: np.ndarray, rng: np.random.Generator, resamples: int = 1000
+) -> np.ndarray:
+    """``R^2`` (mean over hidden dimensions) of the pooled predictions under ``resamples``
+    bootstrap resamples of whole tasks: the spread a fresh draw of tasks would give."""
+    n, m, _ = y_NMH.shape
+    res_NH = ((y_NMH - pred_NMH) ** 2).sum(axis=1)
+    sy_NH, syy_NH = y_NMH.sum(axis=1), (y_NMH**2).sum(axis=1)
+    counts_BN = rng.multinomial(n, np.full(n, 1.0 / n), size=resamples).astype(np.float64)
+    total = counts_BN.sum(axis=1, keepdims=True) * m
+    ss_res = counts_BN @ res_NH
+    ss_tot = counts_BN @ syy_NH - (counts_BN @ sy_NH) ** 2 / total
+    return (1.0 - ss_res / np.maximum(ss_tot, 1e-12)).mean(axis=1)
+
+
 def probe(
-    model: TDEModel, env: EnvSource, tasks: int = 20, transitions: int = 200, seed: int = 0
+    model: TDEModel,
+    env: EnvSource,
+    tasks: int = 200,
+    transitions: int = 100,
+    seed: int = 0,
+    folds: int = 5,
 ) -> dict[str, Any]:
     """Linear-probe ``R^2`` of the hidden parameter from ``v`` and from ``u`` on fresh tasks.
 
     Args:
         model: a fitted :class:`TDEModel`.
         env: the env (or a factory) it was fitted for; observation/action sizes must match.
-        tasks: fresh fixed tasks (at least 4); the OLS map is fitted on the first half and scored on
-            the second.
+        tasks: fresh fixed tasks, drawn uniformly over the hidden bounds.
         transitions: random-policy transitions per task.
         seed: the probe's seed (salted, so even the fitting seed gives other tasks).
+        folds: the tasks are split into this many folds; each fold is scored by the least-squares
+            map fitted on the others (cross-fitting), and ``R^2`` is computed over all tasks'
+            out-of-fold predictions.
 
     Returns:
-        ``r2_v``/``r2_u`` (mean over hidden dimensions), ``r2_v_per_dim``/``r2_u_per_dim`` (by
-        name), ``r2_v_task_mean`` (the same probe on each task's mean ``v``, which shows how much is
-        lost to per-transition noise), ``hidden_names``, ``tasks``, ``transitions``, ``fit_tasks``,
-        ``test_tasks``, ``env_steps``, ``seed``.
+        ``r2_v``/``r2_u`` (mean over hidden dimensions) with ``r2_v_ci95``/``r2_u_ci95`` (95%
+        percentile intervals over bootstrap resamples of whole tasks), ``r2_v_per_dim``/
+        ``r2_u_per_dim`` (by name), ``r2_v_task_mean`` (the same probe on each task's mean ``v``,
+        which shows how much is lost to per-transition noise), ``hidden_names``, ``tasks``,
+        ``transitions``, ``folds``, ``env_steps``, ``seed``.
     """
     ns = as_nonstationary(env)
     obs_dim, act_dim, _ = space_dims(ns)
@@ -104,34 +151,39 @@ def probe(
             f"the TDE model was fitted for obs_dim={model.obs_dim}, act_dim={model.act_dim};"
             f" this env has obs_dim={obs_dim}, act_dim={act_dim}"
         )
-    if tasks < 4:
-        raise UsageError(f"the probe needs at least 4 tasks (half to fit, half to score), got {tasks}")
+    if folds < 2:
+        raise UsageError(f"the probe needs at least 2 folds, got {folds}")
+    if tasks < 2 * folds:
+        raise UsageError(f"the probe needs at least 2 tasks per fold ({2 * folds} for {folds} folds),"
+                         f" got {tasks}")
     if transitions < 1:
         raise UsageError(f"the probe needs at least 1 transition per task, got {transitions}")
     data = collect_task_data(ns, tasks, max(transitions, 2), probe_seed(seed))
     ns.set_task(None)
     tau_NMT = data.tau_NMT[:, :transitions]
-    n_fit = tasks // 2
     y_NMH = np.broadcast_to(data.tasks_NH[:, None, :], (*tau_NMT.shape[:2], data.tasks_NH.shape[1]))
     u_all, v_all = encode_all(model, tau_NMT.reshape(-1, tau_NMT.shape[-1]))
     u_NMU = u_all.reshape(*tau_NMT.shape[:2], -1)
     v_NMV = v_all.reshape(*tau_NMT.shape[:2], -1)
-
-    def split_r2(z_NMZ: np.ndarray) -> np.ndarray:
-        z_fit, z_test = z_NMZ[:n_fit].reshape(-1, z_NMZ.shape[-1]), z_NMZ[n_fit:].reshape(-1, z_NMZ.shape[-1])
-        y_fit, y_test = y_NMH[:n_fit].reshape(-1, y_NMH.shape[-1]), y_NMH[n_fit:].reshape(-1, y_NMH.shape[-1])
-        return ols_r2(z_fit, y_fit, z_test, y_test)
-
-    r2_v, r2_u = split_r2(v_NMV), split_r2(u_NMU)
-    vm = v_NMV.mean(axis=1)
-    r2_vm = ols_r2(vm[:n_fit], data.tasks_NH[:n_fit], vm[n_fit:], data.tasks_NH[n_fit:])
+    flat = (-1, y_NMH.shape[-1])
+    lo, hi = ns.hidden_low.astype(np.float64), ns.hidden_high.astype(np.float64)
+    pred_v = crossfit_predictions(v_NMV, y_NMH, folds, lo, hi)
+    pred_u = crossfit_predictions(u_NMU, y_NMH, folds, lo, hi)
+    r2_v = r2_score(y_NMH.reshape(flat), pred_v.reshape(flat))
+    r2_u = r2_score(y_NMH.reshape(flat), pred_u.reshape(flat))
+    y_N1H = data.tasks_NH[:, None, :]
+    pred_vm = crossfit_predictions(v_NMV.mean(axis=1, keepdims=True), y_N1H, folds, lo, hi)
+    r2_vm = r2_score(data.tasks_NH, pred_vm[:, 0])
+    rng = np.random.default_rng([int(seed), 0xB007])
+    ci_v = np.percentile(task_bootstrap_r2(y_NMH, pred_v, rng), [2.5, 97.5])
+    ci_u = np.percentile(task_bootstrap_r2(y_NMH, pred_u, rng), [2.5, 97.5])
     names = list(data.hidden_names)
     return {
-        "r2_v": float(r2_v.mean()), "r2_u": float(r2_u.mean()),
+        "r2_v": float(r2_v.mean()), "r2_v_ci95": [float(x) for x in ci_v],
+        "r2_u": float(r2_u.mean()), "r2_u_ci95": [float(x) for x in ci_u],
         "r2_v_per_dim": dict(zip(names, map(float, r2_v), strict=True)),
         "r2_u_per_dim": dict(zip(names, map(float, r2_u), strict=True)),
         "r2_v_task_mean": float(r2_vm.mean()),
-        "hidden_names": names, "tasks": int(tasks), "transitions": int(transitions),
-        "fit_tasks": int(n_fit), "test_tasks": int(tasks - n_fit), "env_steps": int(data.env_steps),
-        "seed": int(seed),
+        "hidden_names": names, "tasks": int(tasks), "transitions": int(transitions), "folds": int(folds),
+        "env_steps": int(data.env_steps), "seed": int(seed),
     }
