@@ -22,6 +22,7 @@ from nsrl.envs import HiddenParam, NonStationary
 from nsrl.errors import UsageError
 from nsrl.experiments.config import RunConfig, from_dict
 from nsrl.tde import TDEConfig, TDEModel, collect_task_data, fit_tde, probe
+from nsrl.tde.filter import VFilter
 from nsrl.tde.fit import choose_pairs, config_from_dict
 from nsrl.tde.losses import (
     AEWeights,
@@ -377,9 +378,15 @@ def test_fit_rejects_a_stationary_env() -> None:
         fit_tde(Drift(), TDEConfig(**TINY), progress=False)
 
 
-def test_toy_decomposition_identifies_v() -> None:
+@pytest.fixture(scope="module")
+def toy_fit() -> tuple[TDEModel, dict[str, Any]]:
+    torch.set_num_threads(1)
+    return fit_tde(drift_env, TDEConfig(**TOY), seed=0, progress=False)
+
+
+def test_toy_decomposition_identifies_v(toy_fit) -> None:
     """On s' = s + a + v, v (not u) must carry the task: linear-probe R^2 on unseen tasks."""
-    model, report = fit_tde(drift_env, TDEConfig(**TOY), seed=0, progress=False)
+    model, report = toy_fit
     result = probe(model, drift_env(), tasks=40, transitions=50, seed=1)
     assert result["r2_v"] > 0.9, result
     assert result["r2_u"] < 0.5, result
@@ -489,3 +496,34 @@ def test_cli_user_errors(tmp_path: Path) -> None:
     with pytest.raises(UsageError):
         _cli("tde", "probe", "--env", "Pendulum-v1")  # no model file argument
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_vfilter_averages_recent_v_and_restarts_at_a_change() -> None:
+    f = VFilter(window=3, reset_z=3.0, noise_std=[1.0])
+    out = [float(f.update(np.array([x]))[0]) for x in (1.0, 2.0, 3.0, 4.0)]
+    assert out == [1.0, 1.5, 2.0, 3.0]  # the mean of the last three
+    assert float(f.update(np.array([20.0]))[0]) == 20.0 and f.restarts == 1  # 17 deviations: a change
+    f.reset()
+    assert float(f.update(np.array([7.0]))[0]) == 7.0  # a new episode forgets the old one
+    never = VFilter(window=2, reset_z=0.0, noise_std=[1.0])
+    assert [float(never.update(np.array([x]))[0]) for x in (0.0, 100.0)] == [0.0, 50.0]
+    starts = np.array([True, False, True, False])
+    np.testing.assert_allclose(VFilter(5).run(np.array([[1.0], [3.0], [10.0], [20.0]]), starts)[:, 0],
+                               [1.0, 2.0, 10.0, 15.0])
+    for bad in (0, 1.5, True):
+        with pytest.raises(UsageError, match="filter_window"):
+            VFilter(bad)  # type: ignore[arg-type]
+    with pytest.raises(UsageError, match="filter_reset_z"):
+        VFilter(2, reset_z=-1.0)
+
+
+def test_probe_scores_a_filter_and_a_changing_stream(toy_fit) -> None:
+    model, _ = toy_fit
+    assert model.v_noise_std is not None and len(model.v_noise_std) == model.v_dim
+    env = drift_env()
+    env.process.change_prob, env.process.rho = 0.05, 0.0
+    result = probe(model, env, tasks=40, transitions=50, seed=1, filter_window=4, changing_steps=2000)
+    # On fixed tasks a mean over 4 transitions can only steady the reading of the task.
+    assert result["r2_v_filtered"] >= result["r2_v"] - 0.01, result
+    assert result["changing"]["task_changes"] > 50 and -1.0 < result["r2_v_changing"] <= 1.0
+    assert "r2_v_filtered_changing" in result and result["filter"]["window"] == 4

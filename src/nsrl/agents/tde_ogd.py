@@ -26,6 +26,7 @@ from nsrl.errors import UsageError
 from nsrl.optim.flat import FlatAdam
 from nsrl.optim.ogd import SlidingWindowOGD
 from nsrl.tde import TDEConfig, TDEModel, fit_tde
+from nsrl.tde.filter import VFilter
 
 TDE_FILE = "tde.pt"
 TDE_REPORT = "tde_report.json"
@@ -64,6 +65,15 @@ class TDEAgentConfig:
     """A TDE fitted beforehand (``nsrl tde fit --out FILE``); empty = fit one at the start."""
     fit: TDEConfig = field(default_factory=TDEConfig)
     """Settings of the fit when there is no file."""
+    filter_window: int = 1
+    """``v`` the policy sees: the mean over the last this many transitions of the episode
+    (:class:`~nsrl.tde.filter.VFilter`); 1 = the paper's one transition."""
+    filter_reset_z: float = 3.0
+    """With ``filter_window > 1``: restart the mean when a new ``v`` lies more than this many of
+    the fit's within-task deviations from it (a detected change of task); 0 = never restart."""
+
+    def __post_init__(self) -> None:
+        VFilter(self.filter_window, self.filter_reset_z)  # validates both, one line on error
 
 
 def ogd_optimizer(cfg: OGDConfig) -> OptimizerFactory:
@@ -77,18 +87,25 @@ def ogd_optimizer(cfg: OGDConfig) -> OptimizerFactory:
 
 
 class TDEContext(Context):
-    """``v_t`` inferred by the TDE encoder from the latest transition; ``v_0 = 0`` (Algorithm 2)."""
+    """``v_t`` inferred by the TDE encoder from the latest transition; ``v_0 = 0`` (Algorithm 2).
 
-    def __init__(self, model: TDEModel) -> None:
+    With ``window > 1`` the policy sees the running estimate of a :class:`VFilter` instead.
+    """
+
+    def __init__(self, model: TDEModel, window: int = 1, reset_z: float = 0.0) -> None:
         self.model = model.eval()
         self.dim = model.v_dim
         self._zero = np.zeros(self.dim, dtype=np.float32)
+        self.filter = VFilter(window, reset_z, model.v_noise_std) if window > 1 else None
 
     def reset(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        if self.filter is not None:
+            self.filter.reset()
         return self._zero
 
     def step(self, obs, act, rew, next_obs, info) -> np.ndarray:  # type: ignore[override]
-        return self.model.infer_v(obs, act, rew, next_obs)
+        v = self.model.infer_v(obs, act, rew, next_obs)
+        return v if self.filter is None else self.filter.update(v)
 
     def state_dict(self) -> dict[str, Any]:
         return {"tde": {k: v.clone() for k, v in self.model.state_dict().items()}}
@@ -126,7 +143,8 @@ class TDEAgent(SACAgent):
         fit_cfg = cfg.tde.fit if cyclegan else replace(cfg.tde.fit, cyclegan=False)
         model, self.tde_report = obtain_tde(b, fit_cfg, cfg.tde.file)
         make_opt = ogd_optimizer(cfg.ogd) if ogd else adam
-        super().__init__(b.spec, cfg.sac, b.seed, context=TDEContext(model), make_optimizer=make_opt)
+        context = TDEContext(model, cfg.tde.filter_window, cfg.tde.filter_reset_z)
+        super().__init__(b.spec, cfg.sac, b.seed, context=context, make_optimizer=make_opt)
         self.name = name  # type: ignore[misc]
         self.model = model
         # OGD's removed share of each gradient, summed since the last stats() (tensors: no sync).

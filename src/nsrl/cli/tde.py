@@ -45,6 +45,16 @@ def add_tde_commands(subparsers: Any) -> None:
     p.add_argument("--tasks", type=int, default=200, help="fresh fixed tasks, scored by cross-fitting")
     p.add_argument("--transitions", type=int, default=100, help="random-policy transitions per task")
     p.add_argument("--folds", type=int, default=5, help="cross-fitting folds of whole tasks")
+    p.add_argument("--filter-window", type=int,
+                   help="also score the mean v over this many recent transitions (r2_v_filtered);"
+                        " with --run, default: the run's tde.filter_window")
+    p.add_argument("--filter-reset-z", type=float,
+                   help="the filter restarts when a new v is this many within-task deviations off"
+                        " (default 3; with --run, the run's tde.filter_reset_z)")
+    p.add_argument("--changing-steps", type=int, default=0,
+                   help="also score v along this many random-policy steps of the moving process")
+    p.add_argument("--dynamics", help="the moving process for --changing-steps: low|high or a number")
+    p.add_argument("--uncertainty", help="the moving process for --changing-steps: low|mid|high or a number")
     p.add_argument("--episodes", type=int, default=20, help="with --run: episodes (even fit, odd score)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
@@ -52,7 +62,9 @@ def add_tde_commands(subparsers: Any) -> None:
 def _make_env(a: argparse.Namespace) -> Any:
     from nsrl.envs import make_env
 
-    return make_env(a.env, hidden=a.hidden or None, env_kwargs=key_values(a.env_kwarg, "--env-kwarg"))
+    process = {k: getattr(a, k) for k in ("dynamics", "uncertainty") if getattr(a, k, None) is not None}
+    return make_env(a.env, hidden=a.hidden or None, env_kwargs=key_values(a.env_kwarg, "--env-kwarg"),
+                    **process)
 
 
 def _seed(a: argparse.Namespace) -> int:
@@ -122,7 +134,12 @@ def cmd_probe(a: argparse.Namespace) -> int:
     env = _make_env(a)
     obs_dim, act_dim, _ = space_dims(env)
     model = TDEModel.load(a.model, obs_dim=obs_dim, act_dim=act_dim)
-    result = probe(model, env, tasks=a.tasks, transitions=a.transitions, seed=_seed(a), folds=a.folds)
+    if a.changing_steps < 0:
+        raise UsageError(f"--changing-steps must be >= 0, got {a.changing_steps}")
+    result = probe(model, env, tasks=a.tasks, transitions=a.transitions, seed=_seed(a), folds=a.folds,
+                   filter_window=a.filter_window or 1,
+                   filter_reset_z=3.0 if a.filter_reset_z is None else a.filter_reset_z,
+                   changing_steps=a.changing_steps)
     if a.json:
         print(json.dumps(result, indent=2))
     else:
@@ -131,6 +148,9 @@ def cmd_probe(a: argparse.Namespace) -> int:
         print(f"r2_v {result['r2_v']:.3f} [95% {lo:.3f}, {hi:.3f}] ({per}); r2_u {result['r2_u']:.3f};"
               f" r2_v_task_mean {result['r2_v_task_mean']:.3f}"
               f" [{result['tasks']} tasks x {result['transitions']} transitions, {result['folds']} folds]")
+        for key in ("r2_v_filtered", "r2_v_changing", "r2_v_filtered_changing"):
+            if key in result:
+                print(f"{key} {result[key]:.3f}")
     return 0
 
 
@@ -142,7 +162,8 @@ def _probe_run(a: argparse.Namespace) -> int:
     if given:
         raise UsageError(f"tde probe --run uses the run's own TDE and env; drop {given[0]}")
     _seed(a)  # checks it
-    result = onpolicy_probe(a.run, a.episodes, a.seed)
+    result = onpolicy_probe(a.run, a.episodes, a.seed, filter_window=a.filter_window,
+                            filter_reset_z=a.filter_reset_z)
     if a.json:
         print(json.dumps(result, indent=2))
     else:

@@ -21,6 +21,7 @@ from nsrl.errors import UsageError
 from nsrl.experiments.evaluation import eval_seed
 from nsrl.experiments.rollout import Transition, evaluate
 from nsrl.experiments.runner import EnvFactory, configure_torch, load_trained
+from nsrl.tde.filter import VFilter
 from nsrl.tde.networks import TDEModel
 from nsrl.tde.probe import ols_r2
 
@@ -47,9 +48,14 @@ class CodeLog:
 
 
 def onpolicy_probe(
-    out: Path, episodes: int = 20, seed: int | None = None, make: EnvFactory | None = None
+    out: Path, episodes: int = 20, seed: int | None = None, make: EnvFactory | None = None,
+    filter_window: int | None = None, filter_reset_z: float | None = None,
 ) -> dict[str, Any]:
-    """The on-policy probe of the run in ``out`` (see the module docstring), as a JSON-able dict."""
+    """The on-policy probe of the run in ``out`` (see the module docstring), as a JSON-able dict.
+
+    With a filter (the run's ``tde.filter_window``, or ``filter_window`` here) it also scores the
+    filter's running estimate along each episode (``r2_v_filtered``).
+    """
     if episodes < 2:
         raise UsageError(f"--episodes must be at least 2 (even episodes fit, odd ones score), got {episodes}")
     run, state = load_trained(out, make)
@@ -67,7 +73,16 @@ def onpolicy_probe(
     r2_v = ols_r2(d["v"][fit], d["hidden"][fit], d["v"][test], d["hidden"][test])
     r2_u = ols_r2(d["u"][fit], d["hidden"][fit], d["u"][test], d["hidden"][test])
     names = list(run.spec.hidden_names)
+    extra: dict[str, Any] = {}
+    window = filter_window if filter_window is not None else run.cfg.tde.filter_window
+    reset_z = filter_reset_z if filter_reset_z is not None else run.cfg.tde.filter_reset_z
+    if window > 1:
+        starts = np.r_[True, d["episode"][1:] != d["episode"][:-1]]
+        vf = VFilter(window, reset_z, model.v_noise_std).run(d["v"], starts).astype(np.float64)
+        extra["r2_v_filtered"] = float(ols_r2(vf[fit], d["hidden"][fit], vf[test], d["hidden"][test]).mean())
+        extra["filter"] = {"window": window, "reset_z": reset_z}
     return {
+        **extra,
         "run": str(out), "agent": run.cfg.agent, "checkpoint_step": state["loop"]["step"],
         "episodes": episodes, "seed": first, "transitions": len(d["v"]),
         "r2_v": float(r2_v.mean()), "r2_u": float(r2_u.mean()),

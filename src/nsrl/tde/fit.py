@@ -471,12 +471,23 @@ def _fit_on_data(
         train_autoencoder(model, buffer, cfg, rng, _LossLog(losses, "ae", cfg.log_every), advance)
     model.eval()
     seconds["autoencoder"] = time.perf_counter() - t0
+    model.v_noise_std = within_task_std(model, x_NMT)
     report = {
         "seed": int(seed), "env_steps": int(data.env_steps), "hidden_names": list(data.hidden_names),
         "tasks": data.tasks_NH.tolist(), "pairs": [list(p) for p in pairs], "losses": losses,
         "seconds": seconds, "config": config_dict(cfg),
     }
     return model, report
+
+
+@torch.no_grad()
+def within_task_std(model: TDEModel, x_NMT: torch.Tensor) -> list[float]:
+    """The pooled within-task standard deviation of ``v`` per dimension over the fit's own tasks
+    (normalised transitions ``x_NMT``): how much one transition's ``v`` scatters around its task's."""
+    n, m, _ = x_NMT.shape
+    _, v = model.encoder(x_NMT.reshape(n * m, -1))
+    v_NMV = v.reshape(n, m, -1).to(torch.float64)
+    return v_NMV.var(dim=1).mean(dim=0).sqrt().tolist()
 
 
 def config_dict(cfg: TDEConfig) -> dict[str, Any]:

@@ -164,6 +164,8 @@ class TDEModel(nn.Module):
         discrete: whether actions are indices to one-hot encode (``infer_v`` takes an int then).
         hidden_names: names of the hidden parameters of the env it was fitted on (informative).
         delta_next: encode ``s' - s`` instead of ``s'`` (see :class:`Normalizer`).
+        split_encoder: separate encoder trunks for ``u`` and ``v``.
+        v_noise_std: within-task spread of ``v`` per dimension, as the fit measured it.
     """
 
     def __init__(
@@ -177,6 +179,7 @@ class TDEModel(nn.Module):
         hidden_names: Sequence[str] = (),
         delta_next: bool = True,
         split_encoder: bool = True,
+        v_noise_std: Sequence[float] | None = None,
     ) -> None:
         super().__init__()
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
@@ -188,6 +191,10 @@ class TDEModel(nn.Module):
         dim = tau_dim(self.obs_dim, self.act_dim)
         self.normalizer = Normalizer(dim, self.obs_dim if self.delta_next else 0)
         self.split_encoder = bool(split_encoder)
+        #: Within-task standard deviation of ``v`` per dimension, measured by the fit on its own
+        #: fixed tasks (``None`` for files written before it was kept); :class:`~nsrl.tde.filter.VFilter`
+        #: uses it to tell a change of task from noise.
+        self.v_noise_std = None if v_noise_std is None else [float(x) for x in v_noise_std]
         self.encoder = Encoder(dim, self.u_dim, self.v_dim, self.layers, self.split_encoder)
         self.decoder = Decoder(dim, self.u_dim, self.v_dim, self.layers)
 
@@ -200,6 +207,7 @@ class TDEModel(nn.Module):
             "obs_dim": self.obs_dim, "act_dim": self.act_dim, "u_dim": self.u_dim, "v_dim": self.v_dim,
             "layers": list(self.layers), "discrete": self.discrete, "hidden_names": list(self.hidden_names),
             "delta_next": self.delta_next, "split_encoder": self.split_encoder,
+            "v_noise_std": self.v_noise_std,
         }
 
     # -- inference ------------------------------------------------------------------------------

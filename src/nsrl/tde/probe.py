@@ -17,6 +17,7 @@ import torch
 
 from nsrl.errors import UsageError
 from nsrl.tde.data import EnvSource, as_nonstationary, collect_task_data, space_dims
+from nsrl.tde.filter import VFilter
 from nsrl.tde.networks import TDEModel
 
 PROBE_SEED_SALT = 0x9B0BE  # mixed into the seed so probe tasks differ from fitting tasks of the same seed
@@ -117,6 +118,33 @@ def task_bootstrap_r2(
     return (1.0 - ss_res / np.maximum(ss_tot, 1e-12)).mean(axis=1)
 
 
+def changing_stream(
+    model: TDEModel, ns: Any, steps: int, seed: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``v`` of ``steps`` random-policy transitions in the env's moving hidden process, the hidden
+    value each ran under, and where episodes start."""
+    ns.set_task(None)
+    ns.action_space.seed(seed)
+    obs, info = ns.reset(seed=seed)
+    taus, ys, starts, start = [], [], [], True
+    for _ in range(steps):
+        a = ns.action_space.sample()
+        obs2, r, terminated, truncated, info2 = ns.step(a)
+        taus.append(model.transition(obs, a, float(r), obs2))
+        ys.append(np.asarray(info["hidden"], dtype=np.float64))
+        starts.append(start)
+        start = bool(terminated or truncated)
+        obs, info = (ns.reset() if start else (obs2, info2))
+    _, v = encode_all(model, np.asarray(taus))
+    return v, np.asarray(ys), np.asarray(starts)
+
+
+def changes_in(y_TH: np.ndarray) -> int:
+    """How often the hidden value changed from one step to the next (episodes included: the
+    process runs on across them)."""
+    return int(np.any(np.diff(y_TH, axis=0) != 0, axis=1).sum())
+
+
 def probe(
     model: TDEModel,
     env: EnvSource,
@@ -124,6 +152,9 @@ def probe(
     transitions: int = 100,
     seed: int = 0,
     folds: int = 5,
+    filter_window: int = 1,
+    filter_reset_z: float = 3.0,
+    changing_steps: int = 0,
 ) -> dict[str, Any]:
     """Linear-probe ``R^2`` of the hidden parameter from ``v`` and from ``u`` on fresh tasks.
 
@@ -136,6 +167,13 @@ def probe(
         folds: the tasks are split into this many folds; each fold is scored by the least-squares
             map fitted on the others (cross-fitting), and ``R^2`` is computed over all tasks'
             out-of-fold predictions.
+        filter_window, filter_reset_z: with ``filter_window > 1`` also score the running estimate
+            of a :class:`~nsrl.tde.filter.VFilter` along each task's transitions
+            (``r2_v_filtered``).
+        changing_steps: also score ``v`` (and, with a filter, its running estimate) along this
+            many random-policy steps in the env's own moving hidden process, read through the map
+            fitted on all the fixed tasks (``r2_v_changing``, ``r2_v_filtered_changing``): where a
+            filter's averaging competes with the task's changes.
 
     Returns:
         ``r2_v``/``r2_u`` (mean over hidden dimensions) with ``r2_v_ci95``/``r2_u_ci95`` (95%
@@ -178,7 +216,28 @@ def probe(
     ci_v = np.percentile(task_bootstrap_r2(y_NMH, pred_v, rng), [2.5, 97.5])
     ci_u = np.percentile(task_bootstrap_r2(y_NMH, pred_u, rng), [2.5, 97.5])
     names = list(data.hidden_names)
+    extra: dict[str, Any] = {}
+    vfilter = VFilter(filter_window, filter_reset_z, model.v_noise_std) if filter_window > 1 else None
+    if vfilter is not None:
+        vf_NMV = np.stack([vfilter.run(v_MV) for v_MV in v_NMV]).astype(np.float64)
+        pred_vf = crossfit_predictions(vf_NMV, y_NMH, folds, lo, hi)
+        extra["r2_v_filtered"] = float(r2_score(y_NMH.reshape(flat), pred_vf.reshape(flat)).mean())
+        extra["filter"] = {"window": filter_window, "reset_z": filter_reset_z,
+                           "noise_std": model.v_noise_std}
+    if changing_steps > 0:
+        readout = ols_fit(v_NMV.reshape(-1, v_NMV.shape[-1]), y_NMH.reshape(flat))
+        v_TV, y_TH, starts_T = changing_stream(model, ns, changing_steps, probe_seed(seed) + 1)
+        extra["r2_v_changing"] = float(r2_score(y_TH, np.clip(ols_apply(readout, v_TV), lo, hi)).mean())
+        if vfilter is not None:
+            vf_TV = vfilter.run(v_TV, starts_T).astype(np.float64)
+            extra["r2_v_filtered_changing"] = float(
+                r2_score(y_TH, np.clip(ols_apply(readout, vf_TV), lo, hi)).mean())
+            extra["filter_restarts_changing"] = int(vfilter.restarts)
+        extra["changing"] = {"steps": changing_steps, "change_prob": ns.process.change_prob,
+                             "autocorrelation": ns.process.rho,
+                             "task_changes": changes_in(y_TH)}
     return {
+        **extra,
         "r2_v": float(r2_v.mean()), "r2_v_ci95": [float(x) for x in ci_v],
         "r2_u": float(r2_u.mean()), "r2_u_ci95": [float(x) for x in ci_u],
         "r2_v_per_dim": dict(zip(names, map(float, r2_v), strict=True)),
