@@ -41,13 +41,13 @@ import time
 from typing import Any
 
 import numpy as np
-from scripted import lifelong_means
+from scripted import Scripted, lifelong_means
 
 from nsrl.cli.args import OneLineParser, key_values
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
 from nsrl.errors import UsageError
-from nsrl.experiments.rollout import Transition
+from nsrl.experiments.rollout import Rollout, Transition
 
 AMPLITUDES = (0.2, 0.3, 0.4, 0.5)  # A, rad of swing
 STANCE_EXTENSIONS = (0.0, 0.25, 0.5)  # E, rad added to a leg's extension in stance
@@ -66,12 +66,9 @@ def trot(setting: Setting, env: MinitaurEnv) -> np.ndarray:
 
 
 def episode_return(env: MinitaurEnv, setting: Setting, seed: int) -> float:
-    env.reset(seed=seed)
-    total, done = 0.0, False
-    while not done:
-        _, reward, terminated, truncated, _ = env.step(trot(setting, env))
-        total, done = total + reward, terminated or truncated
-    return total
+    """One episode of the trot ``setting`` on the bare env (a fixed mass), from ``reset(seed)``."""
+    roll = Rollout(Scripted(env, lambda obs, hidden: trot(setting, env)), env, explore=False, learn=False)
+    return roll.episode(seed)[0]
 
 
 SETTINGS: list[Setting] = list(itertools.product(AMPLITUDES, STANCE_EXTENSIONS, LIFTS))

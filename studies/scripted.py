@@ -21,7 +21,8 @@ Outcome = Callable[[Transition, float, int], dict[str, float]]
 
 
 class Scripted(ZeroActionAgent):
-    """An agent acting ``controller(obs, info["hidden"])`` on the latest observation and info."""
+    """An agent acting ``controller(obs, info["hidden"])`` on the latest observation and info
+    (an empty ``hidden`` on an env without the nsrl wrapper)."""
 
     name = "scripted"
 
@@ -32,13 +33,13 @@ class Scripted(ZeroActionAgent):
         self._hidden: np.ndarray = np.zeros(0)
 
     def begin_episode(self, obs: Any, info: dict[str, Any]) -> None:
-        self._obs, self._hidden = obs, info["hidden"]
+        self._obs, self._hidden = obs, info.get("hidden", self._hidden)
 
     def act(self, explore: bool = True) -> np.ndarray:
         return self.controller(self._obs, self._hidden)
 
     def observe(self, action, reward, next_obs, terminated, truncated, info, learn=True) -> None:  # type: ignore[override]
-        self._obs, self._hidden = next_obs, info["hidden"]
+        self._obs, self._hidden = next_obs, info.get("hidden", self._hidden)
 
 
 def lifelong_means(

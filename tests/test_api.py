@@ -96,3 +96,11 @@ def test_env_instance_trains_and_a_callable_evaluates_during_training(tmp_path):
     assert "<callable" in (run / "config.toml").read_text()
     summary = nsrl.evaluate(run, episodes=2, env=make)
     assert summary["agent"] == "oracle" and len(summary["returns"]) == 2
+
+
+def test_a_run_with_evaluation_can_be_evaluated_on_an_env_instance(tmp_path):
+    make = lambda: nsrl.make_env("Pendulum-v1", hidden=["m=0.5:2"])  # noqa: E731
+    run = nsrl.train(make, steps=200, out=tmp_path / "r", sac=FAST,
+                     train={"eval_every": 200, "eval_episodes": 1, "threads": 1})
+    summary = nsrl.evaluate(run, episodes=1, env=make())  # evaluating trains nothing: one env is enough
+    assert len(summary["returns"]) == 1

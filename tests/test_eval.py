@@ -102,6 +102,11 @@ BAD = [
     (["tde", "probe", "--run", "/nonexistent/run"], "not found"),
     (["tde", "probe"], "needs a model file and --env"),
     (["tde", "probe", "--run", "/x", "--env", "Pendulum-v1"], "drop --env"),
+    (["tde", "probe", "--run", "/x", "--tasks", "5"], "--tasks is for probing a model file"),
+    (["tde", "probe", "--run", "/x", "--filter-window", "-3"], "filter_window must be a positive integer"),
+    (["tde", "probe", "--run", "/x", "--seed", "-2"], "--seed must be an integer"),
+    (["tde", "probe", "x.pt", "--env", "Pendulum-v1", "--episodes", "7"], "--episodes is for tde"),
+    (["tde", "probe", "x.pt", "--env", "Pendulum-v1", "--filter-reset-z", "-1"], "filter_reset_z must be"),
 ]
 
 
@@ -118,7 +123,7 @@ def test_eval_bins_and_seed_refusals(pendulum_run):
     p = nsrl("eval", pendulum_run, "--by-hidden", "--bins", 0, check=False)
     assert p.returncode == 2 and "--bins must be >= 1" in p.stderr
     p = nsrl("eval", pendulum_run, "--seed", -1, check=False)
-    assert p.returncode == 2 and "--seed must be >= 0" in p.stderr
+    assert p.returncode == 2 and "--seed must be an integer in" in p.stderr
     p = nsrl("tde", "probe", "--run", pendulum_run, check=False)
     assert p.returncode == 2 and "has no TDE" in p.stderr
 
@@ -142,3 +147,11 @@ def test_by_hidden_on_a_stationary_env_is_refused_before_playing(tmp_path):
     p = nsrl("eval", run, "--by-hidden", check=False)
     assert p.returncode == 2
     assert p.stderr.strip() == "nsrl: error: --by-hidden needs an env with a hidden parameter"
+
+
+def test_onpolicy_probe_refuses_a_hidden_value_that_never_moves(tmp_path):
+    run = tmp_path / "fixed"
+    nsrl("train", *PENDULUM, "--dynamics", "0", "--agent", "tde", "--steps", 200, "--out", run, *FAST,
+         *TINY_TDE)
+    p = nsrl("tde", "probe", "--run", run, "--episodes", 4, check=False)
+    assert p.returncode == 2 and "R^2 is undefined" in p.stderr and len(p.stderr.splitlines()) == 1

@@ -119,7 +119,23 @@ def _train_config(a: argparse.Namespace) -> Any:
                 raise UsageError(f"bad --set {kv!r}: no config section {s!r}")
             node = node[s]
         node[leaf] = value
-    return from_dict(RunConfig, data)
+    cfg = from_dict(RunConfig, data)
+    _refuse_process_flags_without_hidden(a, cfg)
+    return cfg
+
+
+def _refuse_process_flags_without_hidden(a: argparse.Namespace, cfg: Any) -> None:
+    """On a gymnasium env with nothing named to vary, the hidden process's flags mean nothing."""
+    from nsrl.envs.registration import NSRL_ENVS
+
+    if cfg.env.id in NSRL_ENVS or cfg.env.hidden:
+        return
+    given = [flag for flag, value in (("--dynamics", a.dynamics), ("--uncertainty", a.uncertainty),
+                                      ("--task", a.task), ("--reset-each-episode", a.reset_each_episode))
+             if value is not None]
+    if given:
+        raise UsageError(f"{cfg.env.id} has no hidden parameter for {given[0]} to move; name one with"
+                         " --hidden NAME=LOW:HIGH")
 
 
 TDE_AGENTS = ("tde-ogd", "tde", "te-ogd")

@@ -42,20 +42,20 @@ def add_tde_commands(subparsers: Any) -> None:
     p.add_argument("--run", type=Path, metavar="DIR",
                    help="instead: a trained TDE agent's run, scored along its own deterministic episodes")
     _add_env_flags(p, env_required=False)
-    p.add_argument("--tasks", type=int, default=200, help="fresh fixed tasks, scored by cross-fitting")
-    p.add_argument("--transitions", type=int, default=100, help="random-policy transitions per task")
-    p.add_argument("--folds", type=int, default=5, help="cross-fitting folds of whole tasks")
+    p.add_argument("--tasks", type=int, help="fresh fixed tasks, scored by cross-fitting (default 200)")
+    p.add_argument("--transitions", type=int, help="random-policy transitions per task (default 100)")
+    p.add_argument("--folds", type=int, help="cross-fitting folds of whole tasks (default 5)")
     p.add_argument("--filter-window", type=int,
                    help="also score the mean v over this many recent transitions (r2_v_filtered);"
                         " with --run, default: the run's tde.filter_window")
     p.add_argument("--filter-reset-z", type=float,
                    help="the filter restarts when a new v is this many within-task deviations off"
                         " (default 3; with --run, the run's tde.filter_reset_z)")
-    p.add_argument("--changing-steps", type=int, default=0,
+    p.add_argument("--changing-steps", type=int,
                    help="also score v along this many random-policy steps of the moving process")
     p.add_argument("--dynamics", help="the moving process for --changing-steps: low|high or a number")
     p.add_argument("--uncertainty", help="the moving process for --changing-steps: low|mid|high or a number")
-    p.add_argument("--episodes", type=int, default=20, help="with --run: episodes (even fit, odd score)")
+    p.add_argument("--episodes", type=int, help="with --run: episodes, even fit, odd score (default 20)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -68,9 +68,9 @@ def _make_env(a: argparse.Namespace) -> Any:
 
 
 def _seed(a: argparse.Namespace) -> int:
-    if a.seed is not None and a.seed < 0:
-        raise UsageError(f"--seed must be >= 0, got {a.seed}")
-    return 0 if a.seed is None else a.seed
+    from nsrl.experiments.runner import check_seed
+
+    return 0 if a.seed is None else check_seed(a.seed)
 
 
 def _set_threads(a: argparse.Namespace) -> None:
@@ -130,16 +130,18 @@ def cmd_probe(a: argparse.Namespace) -> int:
 
     if a.model is None or a.env is None:
         raise UsageError("tde probe needs a model file and --env ID, or --run DIR")
+    if a.episodes is not None:
+        raise UsageError("--episodes is for tde probe --run (a model file is probed on fixed tasks)")
+    _check_filter(a)
+    if a.changing_steps is not None and a.changing_steps < 0:
+        raise UsageError(f"--changing-steps must be >= 0, got {a.changing_steps}")
     _set_threads(a)
     env = _make_env(a)
     obs_dim, act_dim, _ = space_dims(env)
     model = TDEModel.load(a.model, obs_dim=obs_dim, act_dim=act_dim)
-    if a.changing_steps < 0:
-        raise UsageError(f"--changing-steps must be >= 0, got {a.changing_steps}")
-    result = probe(model, env, tasks=a.tasks, transitions=a.transitions, seed=_seed(a), folds=a.folds,
-                   filter_window=a.filter_window or 1,
-                   filter_reset_z=3.0 if a.filter_reset_z is None else a.filter_reset_z,
-                   changing_steps=a.changing_steps)
+    given = {k: getattr(a, k) for k in ("tasks", "transitions", "folds", "changing_steps",
+                                         "filter_window", "filter_reset_z") if getattr(a, k) is not None}
+    result = probe(model, env, seed=_seed(a), **given)
     if a.json:
         print(json.dumps(result, indent=2))
     else:
@@ -154,15 +156,30 @@ def cmd_probe(a: argparse.Namespace) -> int:
     return 0
 
 
+def _check_filter(a: argparse.Namespace) -> None:
+    from nsrl.tde.filter import VFilter
+
+    VFilter(1 if a.filter_window is None else a.filter_window,
+            0.0 if a.filter_reset_z is None else a.filter_reset_z)  # one-line errors for bad values
+
+
 def _probe_run(a: argparse.Namespace) -> int:
     from nsrl.experiments.probes import onpolicy_probe
 
     given = [f for f, v in (("a model file", a.model), ("--env", a.env), ("--hidden", a.hidden),
-                            ("--env-kwarg", a.env_kwarg)) if v]
+                            ("--env-kwarg", a.env_kwarg), ("--dynamics", a.dynamics),
+                            ("--uncertainty", a.uncertainty)) if v]
     if given:
         raise UsageError(f"tde probe --run uses the run's own TDE and env; drop {given[0]}")
+    fixed = [f"--{k.replace('_', '-')}" for k in ("tasks", "transitions", "folds", "changing_steps")
+             if getattr(a, k) is not None]
+    if fixed:
+        raise UsageError(f"{fixed[0]} is for probing a model file on fixed tasks, not for --run")
+    _check_filter(a)
     _seed(a)  # checks it
-    result = onpolicy_probe(a.run, a.episodes, a.seed, filter_window=a.filter_window,
+    _set_threads(a)
+    result = onpolicy_probe(a.run, 20 if a.episodes is None else a.episodes, a.seed,
+                            filter_window=a.filter_window,
                             filter_reset_z=a.filter_reset_z)
     if a.json:
         print(json.dumps(result, indent=2))

@@ -25,6 +25,7 @@ from nsrl.experiments.runner import (
     EVAL_SEED_OFFSET,
     EnvFactory,
     SingleEnv,
+    check_seed,
     configure_torch,
     env_factory,
     load_trained,
@@ -33,9 +34,7 @@ from nsrl.experiments.runner import (
 
 def eval_seed(cfg: RunConfig, seed: int | None) -> int:
     """The first reset's seed: ``seed`` if given, else the run's own evaluation seed."""
-    if seed is not None and seed < 0:
-        raise UsageError(f"--seed must be >= 0, got {seed}")
-    return cfg.train.seed + 2 * EVAL_SEED_OFFSET if seed is None else seed
+    return cfg.train.seed + 2 * EVAL_SEED_OFFSET if seed is None else check_seed(seed)
 
 
 class HiddenLog:
@@ -134,7 +133,11 @@ def eval_run(
     env = run.make()
     head = {"run": str(out), "agent": run.cfg.agent, "env": run.cfg.env.id,
             "checkpoint_step": state["loop"]["step"]}
-    return {**head, **play(run.agent, env, episodes, eval_seed(run.cfg, seed), by_hidden, bins)}
+    try:
+        return {**head, **play(run.agent, env, episodes, eval_seed(run.cfg, seed), by_hidden, bins)}
+    finally:
+        if not isinstance(make, SingleEnv):
+            env.close()
 
 
 def eval_zero_action(
@@ -149,7 +152,8 @@ def eval_zero_action(
     """The zero action on the env of ``cfg`` (a run's config or a config file's)."""
     env = (make or env_factory(cfg))()
     head = {"agent": ZeroActionAgent.name, "env": cfg.env.id}
-    result = {**head, **play(ZeroActionAgent(env), env, episodes, eval_seed(cfg, seed), by_hidden, bins)}
-    if not isinstance(make, SingleEnv):
-        env.close()
-    return result
+    try:
+        return {**head, **play(ZeroActionAgent(env), env, episodes, eval_seed(cfg, seed), by_hidden, bins)}
+    finally:
+        if not isinstance(make, SingleEnv):
+            env.close()

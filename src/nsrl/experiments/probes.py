@@ -67,9 +67,17 @@ def onpolicy_probe(
     first = eval_seed(run.cfg, seed)
     env.reset(seed=first)
     log = CodeLog(model)
-    evaluate(run.agent, env, episodes, hooks=[log])
+    try:
+        evaluate(run.agent, env, episodes, hooks=[log])
+    finally:
+        env.close()
     d = {k: np.asarray(v) for k, v in log.rows.items()}
     fit, test = d["episode"] % 2 == 0, d["episode"] % 2 == 1
+    if np.any(d["hidden"][test].std(axis=0) < 1e-12):
+        raise UsageError(
+            "the hidden value did not move along the scored episodes, so R^2 is undefined there;"
+            " probe more episodes, or a run whose hidden process moves"
+        )
     r2_v = ols_r2(d["v"][fit], d["hidden"][fit], d["v"][test], d["hidden"][test])
     r2_u = ols_r2(d["u"][fit], d["hidden"][fit], d["u"][test], d["hidden"][test])
     names = list(run.spec.hidden_names)

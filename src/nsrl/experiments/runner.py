@@ -69,6 +69,32 @@ def env_factory(cfg: RunConfig) -> EnvFactory:
     return make
 
 
+MAX_SEED = 2**32 - 1  # what numpy, gymnasium and torch all take
+
+
+def check_seed(seed: int, flag: str = "--seed") -> int:
+    """``seed`` if it is a seed every library here accepts; a one-line UsageError otherwise."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise UsageError(f"{flag} must be an integer in [0, {MAX_SEED}], got {seed!r}")
+    return seed
+
+
+def smoke_test(make: EnvFactory) -> None:
+    """Reset and step a throwaway env of the run's kind, so that an env that fails (a bad keyword
+    value, say) fails before the run folder is written, in one line."""
+    env = make()
+    try:
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+    except UsageError:
+        raise
+    except Exception as e:  # the env's own error, whatever it is: the user's input caused it
+        first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        raise UsageError(f"the env fails on its first step: {type(e).__name__}: {first}") from None
+    finally:
+        env.close()
+
+
 def validate(cfg: RunConfig) -> None:
     t = cfg.train
     for name in ("steps", "checkpoint_every", "log_every", "eval_episodes"):
@@ -76,6 +102,7 @@ def validate(cfg: RunConfig) -> None:
             raise UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(t, name)}")
     if t.eval_every < 0 or t.threads < 0:
         raise UsageError("--eval-every and --threads must not be negative")
+    check_seed(t.seed)
     if t.matmul_precision not in ("highest", "high", "medium"):
         raise UsageError(f"matmul_precision must be highest|high|medium, got {t.matmul_precision!r}")
     s = cfg.sac
@@ -116,11 +143,6 @@ class Run:
     ) -> None:
         validate(cfg)
         single = isinstance(make, SingleEnv)
-        if single and cfg.train.eval_every > 0:
-            raise UsageError(
-                "evaluation during training needs a second env: pass a callable that makes the env"
-                " (not an env instance), or set eval_every=0"
-            )
         self.cfg, self.out = cfg, out
         self.make = make or env_factory(cfg)
         self.env = self.make()
@@ -231,10 +253,24 @@ class Run:
 
 
 # -- entry points used by the CLI and the Python API ----------------------------------------------
+def check_trainable(cfg: RunConfig, make: EnvFactory | None) -> None:
+    """What training needs beyond a valid config: a second env to evaluate on, an env that steps."""
+    if isinstance(make, SingleEnv):
+        if cfg.train.eval_every > 0:
+            raise UsageError(
+                "evaluation during training needs a second env: pass a callable that makes the env"
+                " (not an env instance), or set eval_every=0"
+            )
+    else:
+        smoke_test(make or env_factory(cfg))
+
+
 def start(cfg: RunConfig, out: Path, force: bool = False, make: EnvFactory | None = None) -> Path:
     """Start a new run in ``out``. Validates everything before writing anything."""
     if holds_run(out) and not force:
         raise UsageError(f"{out} already holds a run; use --force to overwrite or --resume to go on")
+    validate(cfg)
+    check_trainable(cfg, make)
     run = Run(cfg, out, make)
     if holds_run(out):
         for name in (*RUN_FILES, "tb"):
@@ -265,6 +301,7 @@ def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) 
         if steps < cfg.train.steps:
             raise UsageError(f"--steps {steps} is below the run's {cfg.train.steps}; it can only grow")
         cfg.train.steps = steps
+    check_trainable(cfg, make)
     run = Run(cfg, out, make, resuming=True)
     state = load_latest(out / "checkpoints")
     if state is not None and state["loop"]["step"] >= cfg.train.steps:
