@@ -5,8 +5,9 @@ hidden parameter along its own trajectories?
 what matters to the agent: along the trained policy's own deterministic episodes in the run's
 non-stationary env (the protocol of :mod:`nsrl.experiments.evaluation`), how well does a linear
 map from ``v = enc(s_t, a_t, r_t, s_{t+1})|_V`` predict the hidden value that acted during that
-transition? The map is fitted on the even episodes and scored (R^2) on the odd ones; the same
-is done from ``u`` (a good decomposition keeps it low).
+transition? The map is fitted on the even episodes and scored (R^2) on the odd ones, its
+predictions clipped to the hidden bounds as ``nsrl tde probe`` clips them; the same is done from
+``u`` (a good decomposition keeps it low).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from nsrl.experiments.rollout import Transition, evaluate
 from nsrl.experiments.runner import EnvFactory, configure_torch, load_trained
 from nsrl.tde.filter import VFilter
 from nsrl.tde.networks import TDEModel
-from nsrl.tde.probe import ols_r2
+from nsrl.tde.probe import ols_apply, ols_fit, r2_score
 
 
 class CodeLog:
@@ -78,8 +79,13 @@ def onpolicy_probe(
             "the hidden value did not move along the scored episodes, so R^2 is undefined there;"
             " probe more episodes, or a run whose hidden process moves"
         )
-    r2_v = ols_r2(d["v"][fit], d["hidden"][fit], d["v"][test], d["hidden"][test])
-    r2_u = ols_r2(d["u"][fit], d["hidden"][fit], d["u"][test], d["hidden"][test])
+    lo, hi = run.spec.hidden_low.astype(np.float64), run.spec.hidden_high.astype(np.float64)
+
+    def score(z: np.ndarray) -> np.ndarray:  # fitted on the even episodes, clipped as the probe does
+        pred = np.clip(ols_apply(ols_fit(z[fit], d["hidden"][fit]), z[test]), lo, hi)
+        return r2_score(d["hidden"][test], pred)
+
+    r2_v, r2_u = score(d["v"]), score(d["u"])
     names = list(run.spec.hidden_names)
     extra: dict[str, Any] = {}
     window = filter_window if filter_window is not None else run.cfg.tde.filter_window
@@ -87,7 +93,7 @@ def onpolicy_probe(
     if window > 1:
         starts = np.r_[True, d["episode"][1:] != d["episode"][:-1]]
         vf = VFilter(window, reset_z, model.v_noise_std).run(d["v"], starts).astype(np.float64)
-        extra["r2_v_filtered"] = float(ols_r2(vf[fit], d["hidden"][fit], vf[test], d["hidden"][test]).mean())
+        extra["r2_v_filtered"] = float(score(vf).mean())
         extra["filter"] = {"window": window, "reset_z": reset_z}
     return {
         **extra,
