@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 install: $(STAMP)
 
 $(STAMP): pyproject.toml requirements.lock
-	@command -v $(PY) >/dev/null || { echo "make: needs $(PY) (Python >= 3.11)"; exit 1; }
+	@command -v $(PY) >/dev/null || { echo "make: needs $(PY) (Python >= 3.11; another: make PY=python3.12 ...)"; exit 1; }
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -r requirements.lock
