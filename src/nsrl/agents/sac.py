@@ -242,10 +242,6 @@ class SACAgent(Agent):
         for _ in range(self.cfg.updates_per_step):
             self._stats = self.learner.update(self.buffer.sample(self.cfg.batch_size))
             self.updates += 1
-            self.after_update()
-
-    def after_update(self) -> None:
-        """Called after every gradient step (variants collect their own statistics here)."""
 
     def stats(self) -> dict[str, float]:
         if self._stats is None:

@@ -147,27 +147,18 @@ class TDEAgent(SACAgent):
         super().__init__(b.spec, cfg.sac, b.seed, context=context, make_optimizer=make_opt)
         self.name = name  # type: ignore[misc]
         self.model = model
-        # OGD's removed share of each gradient, summed since the last stats() (tensors: no sync).
-        self._ogd = [(net, opt) for net, opt in (("actor", self.learner.actor_opt),
-                                                  ("critic", self.learner.critic_opt))
-                     if isinstance(opt, SlidingWindowOGD)]
-        self._removed = torch.zeros(len(self._ogd), dtype=torch.float64)
-        self._removed_n = 0
-
-    def after_update(self) -> None:
-        for k, (_, opt) in enumerate(self._ogd):
-            self._removed[k] += opt.removed_frac()
-        self._removed_n += 1
+        self._ogd = {net: opt for net, opt in (("actor", self.learner.actor_opt),
+                                                ("critic", self.learner.critic_opt))
+                     if isinstance(opt, SlidingWindowOGD)}
 
     def stats(self) -> dict[str, float]:
         """SAC's statistics, plus ``ogd/removed_frac_actor|critic``: the mean share of the gradient
         norm OGD's projection removed over the updates since the last call."""
         out = super().stats()
-        if self._ogd and self._removed_n:
-            means = (self._removed / self._removed_n).tolist()
-            out.update({f"ogd/removed_frac_{net}": m for (net, _), m in zip(self._ogd, means, strict=True)})
-            self._removed.zero_()
-            self._removed_n = 0
+        for net, opt in self._ogd.items():
+            mean = opt.pop_removed_mean()
+            if mean is not None:
+                out[f"ogd/removed_frac_{net}"] = mean
         return out
 
     @property

@@ -10,6 +10,7 @@ per equal-width bin of that parameter's range.
 from __future__ import annotations
 
 import statistics
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,7 @@ import numpy as np
 from nsrl.agents import Agent
 from nsrl.envs.nonstationary import find_nonstationary
 from nsrl.errors import UsageError
-from nsrl.experiments.config import RunConfig, load_config
+from nsrl.experiments.config import RunConfig
 from nsrl.experiments.rollout import Transition, ZeroActionAgent, evaluate
 from nsrl.experiments.runner import (
     EVAL_SEED_OFFSET,
@@ -28,6 +29,7 @@ from nsrl.experiments.runner import (
     check_seed,
     configure_torch,
     env_factory,
+    load_run_config,
     load_trained,
 )
 
@@ -119,25 +121,15 @@ def eval_run(
 ) -> dict[str, Any]:
     """Deterministic episodes of the run in ``out``: its latest checkpoint, or the zero action."""
     if zero_action:
-        if not out.is_dir():
-            raise UsageError(f"run folder {str(out)!r} not found")
-        if not (out / "config.toml").is_file():
-            raise UsageError(f"{out} holds no run (no config.toml)")
-        result = eval_zero_action(load_config(out / "config.toml"), episodes, seed, make,
-                                  by_hidden=by_hidden, bins=bins)
+        result = eval_zero_action(load_run_config(out), episodes, seed, make, by_hidden=by_hidden, bins=bins)
         return {"run": str(out), **result}
     run, state = load_trained(out, make)
     if not isinstance(make, SingleEnv):
         run.env.close()  # the training env the run built; a fresh one is played
     configure_torch(run.cfg)
-    env = run.make()
     head = {"run": str(out), "agent": run.cfg.agent, "env": run.cfg.env.id,
             "checkpoint_step": state["loop"]["step"]}
-    try:
-        return {**head, **play(run.agent, env, episodes, eval_seed(run.cfg, seed), by_hidden, bins)}
-    finally:
-        if not isinstance(make, SingleEnv):
-            env.close()
+    return _play_on(run.make, lambda env: run.agent, head, run.cfg, episodes, seed, by_hidden, bins)
 
 
 def eval_zero_action(
@@ -150,10 +142,18 @@ def eval_zero_action(
     bins: int = 4,
 ) -> dict[str, Any]:
     """The zero action on the env of ``cfg`` (a run's config or a config file's)."""
-    env = (make or env_factory(cfg))()
     head = {"agent": ZeroActionAgent.name, "env": cfg.env.id}
+    return _play_on(make or env_factory(cfg), ZeroActionAgent, head, cfg, episodes, seed, by_hidden, bins)
+
+
+def _play_on(
+    make: EnvFactory, agent_for: Callable[[gym.Env], Agent], head: dict[str, Any], cfg: RunConfig,
+    episodes: int, seed: int | None, by_hidden: bool, bins: int,
+) -> dict[str, Any]:
+    """:func:`play` on a fresh env from ``make``, closed afterwards (unless it is the user's own)."""
+    env = make()
     try:
-        return {**head, **play(ZeroActionAgent(env), env, episodes, eval_seed(cfg, seed), by_hidden, bins)}
+        return {**head, **play(agent_for(env), env, episodes, eval_seed(cfg, seed), by_hidden, bins)}
     finally:
         if not isinstance(make, SingleEnv):
             env.close()

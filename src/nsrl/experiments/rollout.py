@@ -17,7 +17,7 @@ import numpy as np
 from nsrl.agents import Agent
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Transition:
     """One env step as the agent lived it.
 

@@ -292,11 +292,7 @@ def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) 
     ``steps`` raises the run's step target, so a finished run can be extended; the extension
     starts with a fresh episode (the final checkpoint may fall mid-episode).
     """
-    if not out.is_dir():
-        raise UsageError(f"run folder {str(out)!r} not found")
-    if not (out / "config.toml").is_file():
-        raise UsageError(f"{out} holds no run (no config.toml)")
-    cfg = load_config(out / "config.toml")
+    cfg = load_run_config(out)
     if steps is not None:
         if steps < cfg.train.steps:
             raise UsageError(f"--steps {steps} is below the run's {cfg.train.steps}; it can only grow")
@@ -312,13 +308,18 @@ def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) 
     return run.train(resume_state=state)
 
 
-def load_trained(out: Path, make: EnvFactory | None = None) -> tuple[Run, dict[str, Any]]:
-    """The run in ``out`` with its agent restored from the latest checkpoint."""
+def load_run_config(out: Path) -> RunConfig:
+    """The resolved config of the run in folder ``out``; one-line errors when there is none."""
     if not out.is_dir():
         raise UsageError(f"run folder {str(out)!r} not found")
     if not (out / "config.toml").is_file():
         raise UsageError(f"{out} holds no run (no config.toml)")
-    cfg = load_config(out / "config.toml")
+    return load_config(out / "config.toml")
+
+
+def load_trained(out: Path, make: EnvFactory | None = None) -> tuple[Run, dict[str, Any]]:
+    """The run in ``out`` with its agent restored from the latest checkpoint."""
+    cfg = load_run_config(out)
     run = Run(cfg, out, make, resuming=True)
     state = load_latest(out / "checkpoints")
     if state is None:

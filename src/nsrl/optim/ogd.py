@@ -159,6 +159,9 @@ class SlidingWindowOGD(torch.optim.Optimizer):
             torch.zeros((), dtype=torch.bool, device=like.device),
         )
         self._last_passes = 0
+        # removed_frac() summed over the steps since the last pop_removed_mean() (no host sync)
+        self._removed_sum = torch.zeros((), **f64)
+        self._removed_steps = 0
 
     # ------------------------------------------------------------------ stepping
 
@@ -209,6 +212,8 @@ class SlidingWindowOGD(torch.optim.Optimizer):
             self._pending.copy_(slot[0])  # its Gram row is measured at the next step
             self._last, self._last_passes = (g_sq, lam_sq, keep), passes
             g.copy_(lam)  # the projected gradient, float32-rounded, is what gets applied
+        self._removed_sum += self.removed_frac()
+        self._removed_steps += 1
         if self.base is not None:
             self.base.step()
         else:
@@ -236,6 +241,16 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         has_g = g_sq > 0
         kept = (torch.where(keep, lam_sq, 0.0) / torch.where(has_g, g_sq, 1.0)).sqrt()
         return torch.where(has_g, 1.0 - kept, 0.0)
+
+    def pop_removed_mean(self) -> float | None:
+        """The mean :meth:`removed_frac` over the steps since the last call (``None`` if there
+        were none); syncs once, so call it at log time, not per step."""
+        if not self._removed_steps:
+            return None
+        mean = float(self._removed_sum) / self._removed_steps
+        self._removed_sum.zero_()
+        self._removed_steps = 0
+        return mean
 
     @property
     def last_stats(self) -> dict[str, torch.Tensor]:

@@ -85,33 +85,46 @@ def _action_vector(a: Any, act_dim: int, discrete: bool) -> np.ndarray:
     return np.asarray(a, dtype=np.float32).reshape(-1)
 
 
-def collect_task(
-    env: NonStationary, task_H: np.ndarray, transitions: int, seed: int, episode_steps: int | None = None
-) -> np.ndarray:
-    """``transitions`` random-policy transitions under the fixed task ``task_H``, shape ``(M, T)``.
+def random_transitions(
+    env: NonStationary, transitions: int, seed: int, episode_steps: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``transitions`` random-policy transitions from ``reset(seed)``, resetting at episode ends.
 
-    ``episode_steps`` cuts episodes short (a reset after that many steps), see ``TDEConfig``.
+    Returns ``tau_MT`` (float32), the hidden value each transition ran under ``hidden_MH``, and
+    ``starts_M`` (where episodes begin). ``episode_steps`` cuts episodes short (a reset after that
+    many steps), see ``TDEConfig``. Whether the task is pinned is the caller's choice.
     """
     obs_dim, act_dim, discrete = space_dims(env)
-    env.set_task(task_H)
     env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed)
     out = np.empty((transitions, 2 * obs_dim + act_dim + 1), dtype=np.float32)
+    hidden = np.empty((transitions, len(env.hidden_names)), dtype=np.float64)
+    starts = np.zeros(transitions, dtype=bool)
     t = 0
     for m in range(transitions):
         a = env.action_space.sample()
-        obs2, r, terminated, truncated, _ = env.step(a)
+        obs2, r, terminated, truncated, info2 = env.step(a)
         out[m, :obs_dim] = np.asarray(obs, dtype=np.float32).reshape(-1)
         out[m, obs_dim : obs_dim + act_dim] = _action_vector(a, act_dim, discrete)
         out[m, obs_dim + act_dim] = float(r)
         out[m, obs_dim + act_dim + 1 :] = np.asarray(obs2, dtype=np.float32).reshape(-1)
+        hidden[m] = info["hidden"]
+        starts[m] = t == 0
         t += 1
         cut = episode_steps is not None and t >= episode_steps
         if terminated or truncated or cut:
-            obs, t = env.reset()[0], 0
+            (obs, info), t = env.reset(), 0
         else:
-            obs = obs2
-    return out
+            obs, info = obs2, info2
+    return out, hidden, starts
+
+
+def collect_task(
+    env: NonStationary, task_H: np.ndarray, transitions: int, seed: int, episode_steps: int | None = None
+) -> np.ndarray:
+    """``transitions`` random-policy transitions under the fixed task ``task_H``, shape ``(M, T)``."""
+    env.set_task(task_H)
+    return random_transitions(env, transitions, seed, episode_steps)[0]
 
 
 def collect_task_data(

@@ -15,8 +15,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from nsrl.envs.nonstationary import NonStationary
 from nsrl.errors import UsageError
-from nsrl.tde.data import EnvSource, as_nonstationary, collect_task_data, space_dims
+from nsrl.tde.data import EnvSource, as_nonstationary, collect_task_data, random_transitions, space_dims
 from nsrl.tde.filter import VFilter
 from nsrl.tde.networks import TDEModel
 
@@ -119,24 +120,14 @@ def task_bootstrap_r2(
 
 
 def changing_stream(
-    model: TDEModel, ns: Any, steps: int, seed: int
+    model: TDEModel, ns: NonStationary, steps: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``v`` of ``steps`` random-policy transitions in the env's moving hidden process, the hidden
     value each ran under, and where episodes start."""
     ns.set_task(None)
-    ns.action_space.seed(seed)
-    obs, info = ns.reset(seed=seed)
-    taus, ys, starts, start = [], [], [], True
-    for _ in range(steps):
-        a = ns.action_space.sample()
-        obs2, r, terminated, truncated, info2 = ns.step(a)
-        taus.append(model.transition(obs, a, float(r), obs2))
-        ys.append(np.asarray(info["hidden"], dtype=np.float64))
-        starts.append(start)
-        start = bool(terminated or truncated)
-        obs, info = (ns.reset() if start else (obs2, info2))
-    _, v = encode_all(model, np.asarray(taus))
-    return v, np.asarray(ys), np.asarray(starts)
+    tau_TT, hidden_TH, starts_T = random_transitions(ns, steps, seed)
+    _, v = encode_all(model, tau_TT)
+    return v, hidden_TH, starts_T
 
 
 def changes_in(y_TH: np.ndarray) -> int:
