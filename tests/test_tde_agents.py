@@ -77,3 +77,31 @@ def test_ogd_logs_the_share_of_the_gradient_it_removes(tmp_path):
         assert values[0] == 0.0  # the one update by step 100 met an empty window
         assert all(0.0 < v < 1.0 for v in values[1:]), values  # a window of 3 removes some, not all
     assert not [t for t in tb_scalars(tmp_path / "tde") if t.startswith("ogd/")]  # tde has no OGD
+
+
+REFIT = ["--set", "tde.refit_at=[300, 500]", "--set", "tde.refit_transitions=60"]
+
+
+def test_refit_on_policy_data_resumes_exactly_and_reports_its_env_steps(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    args = [*PENDULUM, "--agent", "tde-ogd", "--seed", 4, *TINY_TDE, *FAST, *REFIT, "--checkpoint-every", 200]
+    nsrl("train", *args, "--steps", 800, "--out", a)
+    nsrl("train", *args, "--steps", 400, "--out", b)  # the refit at 300 before the checkpoint at 400
+    nsrl("train", "--resume", b, "--steps", 800)  # the refit at 500 after it
+    assert table(b) == table(a)
+    report = json.loads((a / "tde_report.json").read_text())
+    assert [r["at_env_step"] for r in report["refits"]] == [300, 500]
+    assert report["refit_env_steps"] == 2 * 2 * 60 and report["env_steps"] == 300  # the first fit's
+    assert (a / "tde_refit.pt").is_file() and (a / "tde.pt").is_file()
+    def untimed(refits):
+        return [{k: v for k, v in r.items() if k not in ("seconds", "wall_s")} for r in refits]
+
+    assert untimed(json.loads((b / "tde_report.json").read_text())["refits"]) == untimed(report["refits"])
+
+
+def test_bad_refit_settings_are_refused_in_one_line(tmp_path):
+    for value, words in (("[500, 300]", "increasing"), ("[0]", "positive"), ("3", "list")):
+        p = nsrl("train", *PENDULUM, "--agent", "tde-ogd", "--steps", 200, "--out", tmp_path / "x",
+                 "--set", f"tde.refit_at={value}", check=False)
+        assert p.returncode == 2 and words in p.stderr and len(p.stderr.splitlines()) == 1, p.stderr
+        assert not (tmp_path / "x").exists()

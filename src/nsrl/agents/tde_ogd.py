@@ -30,6 +30,7 @@ from nsrl.tde.filter import VFilter
 
 TDE_FILE = "tde.pt"
 TDE_REPORT = "tde_report.json"
+TDE_REFIT_FILE = "tde_refit.pt"
 
 
 @dataclass
@@ -72,8 +73,39 @@ class TDEAgentConfig:
     """With ``filter_window > 1``: restart the mean when a new ``v`` lies more than this many of
     the fit's within-task deviations from it (a detected change of task); 0 = never restart."""
 
+    refit_at: list[int] = field(default_factory=list)
+    """RL env steps at which the TDE is fitted again (not in the paper): fixed tasks are pinned in a
+    fresh env as for the first fit, but the transitions come from the agent's current exploring
+    policy, so the TDE sees the states the agent visits; fresh CycleGANs pair them and the
+    auto-encoder continues from its weights (:func:`~nsrl.tde.fit.refit_tde`). The replay buffer's
+    ``v`` are then recomputed with the new encoder. Empty = never (the paper's one fit)."""
+    refit_tasks: int | None = None
+    """Fixed tasks per refit; ``None`` = ``fit.tasks``."""
+    refit_transitions: int | None = None
+    """Policy transitions per task and refit; ``None`` = ``fit.transitions``."""
+    refit_ae_steps: int | None = None
+    """Auto-encoder steps per refit; ``None`` = ``fit.ae_steps``."""
+
     def __post_init__(self) -> None:
         VFilter(self.filter_window, self.filter_reset_z)  # validates both, one line on error
+        steps = list(self.refit_at)
+        if any(isinstance(k, bool) or not isinstance(k, int) or k < 1 for k in steps):
+            raise UsageError(f"tde.refit_at must be a list of positive env steps, got {steps!r}")
+        if steps != sorted(set(steps)):
+            raise UsageError(f"tde.refit_at must be increasing without repeats, got {steps!r}")
+        for f in ("refit_tasks", "refit_transitions", "refit_ae_steps"):
+            value = getattr(self, f)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 2):
+                raise UsageError(f"tde.{f} must be an integer >= 2 or unset, got {value!r}")
+
+    def refit_config(self, cyclegan: bool) -> TDEConfig:
+        """The settings of each refit: ``fit``'s, with the ``refit_*`` overrides."""
+        return replace(
+            self.fit, cyclegan=self.fit.cyclegan and cyclegan,
+            tasks=self.refit_tasks or self.fit.tasks,
+            transitions=self.refit_transitions or self.fit.transitions,
+            ae_steps=self.refit_ae_steps or self.fit.ae_steps,
+        )
 
 
 def ogd_optimizer(cfg: OGDConfig) -> OptimizerFactory:
@@ -95,8 +127,12 @@ class TDEContext(Context):
     def __init__(self, model: TDEModel, window: int = 1, reset_z: float = 0.0) -> None:
         self.model = model.eval()
         self.dim = model.v_dim
+        self.window, self.reset_z = window, reset_z
         self._zero = np.zeros(self.dim, dtype=np.float32)
-        self.filter = VFilter(window, reset_z, model.v_noise_std) if window > 1 else None
+        self.filter = self._new_filter()
+
+    def _new_filter(self) -> VFilter | None:
+        return VFilter(self.window, self.reset_z, self.model.v_noise_std) if self.window > 1 else None
 
     def reset(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         if self.filter is not None:
@@ -107,18 +143,41 @@ class TDEContext(Context):
         v = self.model.infer_v(obs, act, rew, next_obs)
         return v if self.filter is None else self.filter.update(v)
 
+    def refitted(self) -> None:
+        """The model was fitted again: the filter takes its new noise level (and starts afresh)."""
+        self.filter = self._new_filter()
+
+    @torch.no_grad()
+    def encode_chains(self, tau_NT: np.ndarray | torch.Tensor, starts_N: np.ndarray) -> torch.Tensor:
+        """What :meth:`step` returns along consecutive transitions (``starts_N`` marks episode
+        starts), computed in batches; the running filter is left as it was."""
+        tau = torch.as_tensor(tau_NT, dtype=torch.float32)
+        v_NV = torch.cat([self.model.encode(tau[k : k + 8192])[1] for k in range(0, tau.shape[0], 8192)])
+        if self.window == 1:
+            return v_NV
+        chain = self._new_filter()
+        assert chain is not None
+        return torch.from_numpy(chain.run(v_NV.numpy(), starts_N))
+
     def state_dict(self) -> dict[str, Any]:
-        return {"tde": {k: v.clone() for k, v in self.model.state_dict().items()}}
+        return {"tde": {k: v.clone() for k, v in self.model.state_dict().items()},
+                "v_noise_std": self.model.v_noise_std}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.model.load_state_dict(state["tde"])
+        if "v_noise_std" in state:
+            self.model.v_noise_std = state["v_noise_std"]
+            self.refitted()
 
 
 def obtain_tde(b: AgentBuild, fit_cfg: TDEConfig, file: str) -> tuple[TDEModel, dict[str, Any]]:
     """The run's TDE: from the run folder (resume), from ``file``, or fitted now on fresh envs."""
     obs_dim, act_dim = b.spec.obs_dim, b.spec.act_dim
     if b.run_dir is not None and (b.run_dir / TDE_FILE).is_file():
-        return TDEModel.load(b.run_dir / TDE_FILE, obs_dim, act_dim), {}
+        saved = b.run_dir / TDE_REPORT
+        report = json.loads(saved.read_text()) if saved.is_file() else {}
+        report = {k: v for k, v in report.items() if k not in ("refits", "refit_env_steps")}
+        return TDEModel.load(b.run_dir / TDE_FILE, obs_dim, act_dim), report
     if file:
         return TDEModel.load(file, obs_dim, act_dim), {"source": str(file)}
     if b.make_env is None:
@@ -147,9 +206,100 @@ class TDEAgent(SACAgent):
         super().__init__(b.spec, cfg.sac, b.seed, context=context, make_optimizer=make_opt)
         self.name = name  # type: ignore[misc]
         self.model = model
+        self.tde_context = context
+        self.refit_at = list(cfg.tde.refit_at)
+        self.refit_cfg = cfg.tde.refit_config(cyclegan)
+        self.refits: list[dict[str, Any]] = []
+        self._seed = b.seed
+        self._make_env = b.make_env
+        if self.refit_at and self._make_env is None:
+            raise UsageError("tde.refit_at needs fresh envs to collect on: pass a callable that makes the env")
+        self._last: tuple[Any, ...] | None = None
         self._ogd = {net: opt for net, opt in (("actor", self.learner.actor_opt),
                                                 ("critic", self.learner.critic_opt))
                      if isinstance(opt, SlidingWindowOGD)}
+
+    # -- refits on the agent's own policy (TDEAgentConfig.refit_at) ------------------------------
+    def begin_episode(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        super().begin_episode(obs, info)
+        self._last = None
+
+    def observe(self, action, reward, next_obs, terminated, truncated, info, learn=True) -> None:  # type: ignore[override]
+        self._last = (self._obs, action, reward, next_obs)
+        super().observe(action, reward, next_obs, terminated, truncated, info, learn)
+
+    def update(self) -> None:
+        super().update()
+        k = len(self.refits)
+        if k < len(self.refit_at) and self.env_steps >= self.refit_at[k]:
+            self.refit()
+
+    def refit(self) -> dict[str, Any]:
+        """Fit the TDE again on fixed tasks under the current exploring policy, then recompute the
+        ``v`` in the replay buffer and the one the policy acts on now. Deterministic for a seed."""
+        import time
+
+        from nsrl.tde.data import collect_policy_task_data
+        from nsrl.tde.fit import refit_tde
+
+        t0 = time.perf_counter()
+        k = len(self.refits)
+        seed = int(np.random.default_rng([self._seed, 0x2EF1, k]).integers(0, 2**31 - 1))
+        acting = (self._obs, self._ctx, self._act, self._aug, self._last, self.tde_context.filter)
+        assert self._make_env is not None
+        data = collect_policy_task_data(
+            self._make_env, self.refit_cfg.tasks, self.refit_cfg.transitions, seed, self._policy_rollout
+        )
+        self._obs, self._ctx, self._act, self._aug, self._last, self.tde_context.filter = acting
+        report = refit_tde(self.model, data, self.refit_cfg, seed)
+        self.tde_context.refitted()
+        self._reencode_buffer()
+        if self._last is not None:  # the v the policy acts on next, from the new encoder
+            v = self.tde_context.encode_chains(self.model.transition(*self._last)[None], np.ones(1, bool))[0]
+            self._ctx = v.numpy()
+            self._aug = self._augment(self._obs, self._ctx)  # type: ignore[arg-type]
+        report.update(at_env_step=self.env_steps, wall_s=time.perf_counter() - t0)
+        self.refits.append(report)
+        return report
+
+    def _policy_rollout(self, env: Any, steps: int, seed: int) -> np.ndarray:
+        """``steps`` transitions of the exploring policy in ``env`` (task pinned by the caller)."""
+        from nsrl.experiments.rollout import Rollout  # lazy: experiments import the agents
+
+        roll = Rollout(self, env, explore=True, learn=False)
+        roll.reset(seed=seed)
+        tau = np.empty((steps, self.model.tau_dim), dtype=np.float32)
+        for m in range(steps):
+            t = roll.step()
+            tau[m] = self.model.transition(t.obs, t.action, t.reward, t.next_obs)
+            if t.done:
+                roll.reset()
+        return tau
+
+    @torch.no_grad()
+    def _reencode_buffer(self) -> None:
+        """Recompute every stored ``v`` (in ``s`` and ``s'`` of each row) with the refitted encoder.
+
+        Rows are taken in the order they were added; a row continues the previous one's episode
+        when its augmented state is the previous row's augmented next state (an episode's first
+        row has ``v = 0`` and starts a chain)."""
+        buf, od = self.buffer, self.spec.obs_dim
+        n = buf.size
+        if n == 0:
+            return
+        order = torch.arange(n) if n < buf.capacity else (torch.arange(n) + buf.ptr) % n
+        obs, nxt = buf.obs[order], buf.next_obs[order]
+        cont = torch.zeros(n, dtype=torch.bool)
+        cont[1:] = (obs[1:] == nxt[:-1]).all(dim=1)
+        low, high = torch.from_numpy(self.spec.act_low), torch.from_numpy(self.spec.act_high)
+        act_env = low + 0.5 * (buf.act[order] + 1.0) * (high - low)
+        tau = torch.cat([obs[:, :od], act_env, buf.rew[order, None], nxt[:, :od]], dim=1)
+        next_v = self.tde_context.encode_chains(tau, (~cont).numpy())
+        v = torch.zeros_like(next_v)
+        v[1:] = next_v[:-1]
+        v[~cont] = 0.0
+        buf.obs[order, od:] = v
+        buf.next_obs[order, od:] = next_v
 
     def stats(self) -> dict[str, float]:
         """SAC's statistics, plus ``ogd/removed_frac_actor|critic``: the mean share of the gradient
@@ -165,8 +315,29 @@ class TDEAgent(SACAgent):
     def tde_env_steps(self) -> int:
         return int(self.tde_report.get("env_steps", 0))
 
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "refits": [dict(r) for r in self.refits]}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.refits = [dict(r) for r in state.get("refits", [])]
+
+    @property
+    def refit_env_steps(self) -> int:
+        """Env steps the refits took so far (apart from the RL steps, like the first fit's)."""
+        return sum(int(r["env_steps"]) for r in self.refits)
+
     def save_artifacts(self, run_dir: Path) -> None:
-        self.model.save(run_dir / TDE_FILE)
+        """``tde.pt`` (the first fit) and ``tde_report.json``; after refits also ``tde_refit.pt``
+        (the latest model) and the refits' reports under ``"refits"``."""
+        if self.refits:
+            self.model.save(run_dir / TDE_REFIT_FILE)
+        else:
+            self.model.save(run_dir / TDE_FILE)
+            (run_dir / TDE_REFIT_FILE).unlink(missing_ok=True)
         report = {k: v for k, v in self.tde_report.items() if k != "losses"}
+        if self.refits:
+            report["refits"] = self.refits
+            report["refit_env_steps"] = self.refit_env_steps
         (run_dir / TDE_REPORT).write_text(json.dumps(report, indent=2, default=str))
 

@@ -227,6 +227,7 @@ class Run:
 
     # -- checkpoints ---------------------------------------------------------------------------
     def _checkpoint(self, folder: Path, csv_rows: int, finished: bool) -> None:
+        self.agent.save_artifacts(self.out)  # what the agent learnt beside its state (e.g. a refitted TDE)
         save_checkpoint(
             folder,
             self.loop.step,

@@ -164,3 +164,40 @@ def collect_task_data(
         tau_NMT=tau_NMT, tasks_NH=tasks_NH, hidden_names=ns.hidden_names,
         obs_dim=obs_dim, act_dim=act_dim, discrete=discrete, env_steps=n_tasks * transitions,
     )
+
+
+#: ``policy(env, transitions, seed) -> tau_MT``: transitions of some policy in ``env`` (whose task
+#: the caller has pinned), from ``env.reset(seed=seed)``, resetting at episode ends.
+PolicyRollout = Callable[[gym.Env, int, int], np.ndarray]
+
+
+def collect_policy_task_data(
+    make_env: Callable[[], gym.Env], n_tasks: int, transitions: int, seed: int, policy: PolicyRollout,
+) -> TaskData:
+    """Like :func:`collect_task_data`, but the transitions of each fixed task come from ``policy``
+    (e.g. an agent's current policy) instead of uniform random actions.
+
+    One fresh env from ``make_env`` serves every task; the policy steps it through its outer
+    wrappers (so it sees the observations it was trained on), and the task is pinned on the
+    :class:`NonStationary` inside. The env is closed afterwards.
+    """
+    env = make_env()
+    try:
+        ns = as_nonstationary(env)
+        if not ns.hidden_names:
+            raise UsageError("TDE needs an env with a hidden parameter; name one with --hidden NAME=LOW:HIGH")
+        obs_dim, act_dim, discrete = space_dims(ns)
+        rng = np.random.default_rng([int(seed), 0x7DE, 0x90])
+        tasks_NH = np.asarray(ns.sample_tasks(n_tasks, rng), dtype=np.float64).reshape(n_tasks, -1)
+        seeds = rng.integers(0, 2**31 - 1, size=n_tasks)
+        per_task = []
+        for i in range(n_tasks):
+            ns.set_task(tasks_NH[i])
+            per_task.append(policy(env, transitions, int(seeds[i])))
+        ns.set_task(None)
+    finally:
+        env.close()
+    return TaskData(
+        tau_NMT=np.stack(per_task), tasks_NH=tasks_NH, hidden_names=ns.hidden_names,
+        obs_dim=obs_dim, act_dim=act_dim, discrete=discrete, env_steps=n_tasks * transitions,
+    )

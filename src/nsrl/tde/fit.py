@@ -413,6 +413,54 @@ def fit_tde(
     return model, report
 
 
+def refit_tde(
+    model: TDEModel,
+    data: TaskData,
+    cfg: TDEConfig,
+    seed: int,
+    progress: bool = False,
+    stream: TextIO | None = None,
+) -> dict[str, Any]:
+    """Fit ``model`` again, in place, on new fixed-task ``data`` (e.g. collected with an agent's
+    policy): fresh CycleGANs pair the new transitions (Algorithm 1 steps 1-2), then the auto-encoder
+    continues from its current weights for ``cfg.ae_steps`` steps on them (step 3).
+
+    The normaliser is kept, so ``v`` keeps its meaning as far as the new data allow, and an agent
+    trained on the old ``v`` can go on. Returns a report like :func:`fit_tde`'s (without the config).
+    """
+    if data.obs_dim != model.obs_dim or data.act_dim != model.act_dim:
+        raise UsageError(
+            f"refit data have obs_dim={data.obs_dim}, act_dim={data.act_dim}; the TDE was fitted for"
+            f" obs_dim={model.obs_dim}, act_dim={model.act_dim}"
+        )
+    bars = PhaseProgress(stream, enabled=progress)
+    seconds: dict[str, float] = {}
+    losses: dict[str, list[float]] = {}
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        rng = np.random.default_rng([int(seed), 0xF17, 0x2E])
+        with torch.no_grad():
+            x_NMT = model.normalizer(torch.from_numpy(data.tau_NMT))
+        keep = data.obs_dim + data.act_dim if cfg.gen_keeps_sa else 0
+        pairs = choose_pairs(data.n_tasks, cfg, rng) if cfg.cyclegan else []
+        t0 = time.perf_counter()
+        buffer = paired_transitions(x_NMT, pairs, keep, cfg, rng, losses, bars) if cfg.cyclegan \
+            else unpaired_transitions(x_NMT)
+        seconds["cyclegan"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        model.train()
+        with bars.phase("autoencoder", cfg.ae_steps) as advance:
+            train_autoencoder(model, buffer, cfg, rng, _LossLog(losses, "ae", cfg.log_every), advance)
+        model.eval()
+        seconds["autoencoder"] = time.perf_counter() - t0
+        model.v_noise_std = within_task_std(model, x_NMT)
+    final = {k: v[-1] for k, v in losses.items() if k.startswith("ae/") and v}
+    return {
+        "seed": int(seed), "env_steps": int(data.env_steps), "tasks": data.tasks_NH.tolist(),
+        "pairs": [list(p) for p in pairs], "seconds": seconds, "final_ae_losses": final,
+    }
+
+
 def paired_transitions(
     x_NMT: torch.Tensor, pairs: list[tuple[int, int]], keep: int, cfg: TDEConfig, rng: np.random.Generator,
     losses: dict[str, list[float]], bars: PhaseProgress,
