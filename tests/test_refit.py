@@ -4,8 +4,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from nsrl.agents import AgentBuild, SpaceSpec, make_agent
 from nsrl import make_env as nsrl_make_env
+from nsrl.agents import AgentBuild, SpaceSpec, make_agent
 from nsrl.experiments.config import RunConfig
 from nsrl.experiments.rollout import Rollout
 

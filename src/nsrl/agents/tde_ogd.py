@@ -213,7 +213,9 @@ class TDEAgent(SACAgent):
         self._seed = b.seed
         self._make_env = b.make_env
         if self.refit_at and self._make_env is None:
-            raise UsageError("tde.refit_at needs fresh envs to collect on: pass a callable that makes the env")
+            raise UsageError(
+                "tde.refit_at needs fresh envs to collect on: pass a callable that makes the env"
+            )
         self._last: tuple[Any, ...] | None = None
         self._ogd = {net: opt for net, opt in (("actor", self.learner.actor_opt),
                                                 ("critic", self.learner.critic_opt))
