@@ -23,7 +23,7 @@ from nsrl.errors import UsageError
 from nsrl.experiments.config import RunConfig, from_dict
 from nsrl.tde import TDEConfig, TDEModel, collect_task_data, fit_tde, probe
 from nsrl.tde.filter import VFilter
-from nsrl.tde.fit import choose_pairs, config_from_dict
+from nsrl.tde.fit import choose_pairs, config_from_dict, new_model
 from nsrl.tde.losses import (
     AEWeights,
     ae_loss,
@@ -40,6 +40,7 @@ from nsrl.tde.losses import (
 )
 from nsrl.tde.networks import Decoder, Discriminator, Encoder, Generator, Normalizer
 from nsrl.tde.probe import crossfit_predictions, ols_r2, r2_score, task_bootstrap_r2
+from nsrl.tde.quality import fit_quality, task_share
 
 
 # -- a toy env: s' = s + a + v, with s drawn afresh each (one-step) episode ---------------------------
@@ -384,6 +385,25 @@ def toy_fit() -> tuple[TDEModel, dict[str, Any]]:
     return fit_tde(drift_env, TDEConfig(**TOY), seed=0, progress=False)
 
 
+def test_task_share_is_the_share_of_spread_the_task_explains() -> None:
+    rng = np.random.default_rng(0)
+    per_task = rng.normal(size=(6, 1, 3)).repeat(40, axis=1)  # each task one point
+    assert task_share(per_task) == pytest.approx(1.0)
+    assert abs(task_share(rng.normal(size=(6, 400, 3)))) < 0.02  # tasks alike
+    half = per_task + rng.normal(size=(6, 40, 3)) * per_task.std()  # equal parts: about one half
+    assert 0.3 < task_share(half) < 0.7
+    assert task_share(np.zeros((3, 5, 2))) == 0.0
+
+
+def test_fit_report_tells_a_good_fit_from_a_failed_one_without_true_values(toy_fit) -> None:
+    q = toy_fit[1]["quality"]
+    assert q["v_task_share"] > 0.8 and q["u_task_share"] < 0.5, q
+    assert q["tasks"] == TOY["tasks"] and {"ae", "recon", "swap"} <= set(q)
+    data = collect_task_data(drift_env(), 6, 50, seed=3)
+    untrained = fit_quality(new_model(data, TDEConfig(**TOY)), data.tau_NMT)
+    assert untrained["v_task_share"] < q["v_task_share"] - 0.3, untrained
+
+
 def test_toy_decomposition_identifies_v(toy_fit) -> None:
     """On s' = s + a + v, v (not u) must carry the task: linear-probe R^2 on unseen tasks."""
     model, report = toy_fit
@@ -460,6 +480,7 @@ def test_cli_fit_probe_and_overwrite(tmp_path: Path) -> None:
     rc, text = _cli("tde", "fit", *env, "--tasks", "4", "--transitions", "30", "--seed", "0",
                     "--out", str(out), *_tiny_sets(), "--report", str(tmp_path / "rep.json"))
     assert rc == 0 and out.is_file() and "wrote" in text and "final ae losses" in text
+    assert "fit quality (its own 4 tasks, no true values): v_task_share" in text
     assert json.loads((tmp_path / "rep.json").read_text())["env_steps"] == 120
     with pytest.raises(UsageError, match="--force"):
         _cli("tde", "fit", *env, "--tasks", "4", "--seed", "0", "--out", str(out))

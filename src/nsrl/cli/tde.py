@@ -118,7 +118,22 @@ def _print_fit_summary(report: dict[str, Any], out: Path) -> None:
                  if k.startswith(phase + "/") and v and not k.endswith("/pair")}
         if final:
             print(f"  final {phase} losses: " + ", ".join(f"{k} {v:.4f}" for k, v in final.items()))
+    print_fit_quality(report["quality"])
     print(f"wrote {out}")
+
+
+#: Below this ``v_task_share`` a fit's ``v`` hardly tells its own tasks apart (docs/tde.md: every
+#: fit that read the hidden value scored 0.79 or more, every failed one 0.29 or less).
+FAILED_FIT_SHARE = 0.5
+
+
+def print_fit_quality(q: dict[str, Any]) -> None:
+    print(f"  fit quality (its own {q['tasks']} tasks, no true values): v_task_share {q['v_task_share']:.3f}"
+          f" (share of v's spread the task explains), u_task_share {q['u_task_share']:.3f};"
+          f" reconstruction ae {q['ae']:.3f}, recon {q['recon']:.3f}, swap {q['swap']:.3f}")
+    if q["v_task_share"] < FAILED_FIT_SHARE:
+        print(f"  warning: v_task_share is below {FAILED_FIT_SHARE}: v hardly tells the fit's own tasks"
+              " apart, so this fit most likely failed (docs/tde.md, 'The fit report')")
 
 
 def cmd_probe(a: argparse.Namespace) -> int:

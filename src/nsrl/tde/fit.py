@@ -46,6 +46,7 @@ from nsrl.tde.losses import (
     gan_g_loss,
 )
 from nsrl.tde.networks import Discriminator, Generator, TDEModel
+from nsrl.tde.quality import fit_quality
 
 PAIRINGS = ("ring", "random")
 
@@ -394,7 +395,9 @@ def fit_tde(
     Returns:
         ``(model, report)``; ``report["losses"]`` maps ``"gan/<term>"``, ``"ae/<term>"`` to lists of
         window-averaged values (``"gan/pair"`` names the pair of each ``gan`` entry), and the
-        report also holds ``env_steps``, the tasks, the pairs, seconds per phase and the config.
+        report also holds ``env_steps``, the tasks, the pairs, seconds per phase, the config and
+        ``quality``: :func:`~nsrl.tde.quality.fit_quality` on the fit's own transitions (how well
+        ``v`` tells its tasks apart, without true hidden values).
     """
     cfg = cfg or TDEConfig()
     bars = PhaseProgress(stream, enabled=progress)
@@ -458,6 +461,7 @@ def refit_tde(
     return {
         "seed": int(seed), "env_steps": int(data.env_steps), "tasks": data.tasks_NH.tolist(),
         "pairs": [list(p) for p in pairs], "seconds": seconds, "final_ae_losses": final,
+        "quality": fit_quality(model, data.tau_NMT, seed),
     }
 
 
@@ -523,7 +527,7 @@ def _fit_on_data(
     report = {
         "seed": int(seed), "env_steps": int(data.env_steps), "hidden_names": list(data.hidden_names),
         "tasks": data.tasks_NH.tolist(), "pairs": [list(p) for p in pairs], "losses": losses,
-        "seconds": seconds, "config": config_dict(cfg),
+        "seconds": seconds, "config": config_dict(cfg), "quality": fit_quality(model, data.tau_NMT, seed),
     }
     return model, report
 

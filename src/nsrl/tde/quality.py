@@ -1,0 +1,57 @@
+"""How good a TDE fit is, from what the fit itself sees: no true hidden values (the fit report).
+
+The fit knows which fixed task each of its transitions came from, but not the task's hidden
+value. So it can measure how much of ``v``'s spread the task identity explains (its
+``task_share``: a decomposition whose ``v`` carries the task and not the transition scores near
+1) and how little of ``u``'s (the paper's time-invariant code should not tell tasks apart), and
+how well the auto-encoder rebuilds transitions it did not train on. ``docs/tde.md`` shows how
+these track the probe's R^2 against the true values across many fits.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from nsrl.tde.losses import rms_norm
+from nsrl.tde.networks import TDEModel
+
+
+def task_share(z_NMD: np.ndarray | torch.Tensor) -> float:
+    """Share of the spread of codes ``z`` (tasks x transitions x dims) that the task explains:
+    ``1 - sum_d mean_n var_m z / sum_d var_nm z`` (1: each task one point; 0: tasks look alike)."""
+    z = torch.as_tensor(z_NMD, dtype=torch.float64)
+    total = z.reshape(-1, z.shape[-1]).var(dim=0).sum()
+    if not float(total) > 0:
+        return 0.0
+    within = z.var(dim=1).mean(dim=0).sum()
+    return float(1.0 - within / total)
+
+
+@torch.no_grad()
+def fit_quality(model: TDEModel, tau_NMT: np.ndarray | torch.Tensor, seed: int = 0) -> dict[str, Any]:
+    """The fit report's numbers on transitions ``tau_NMT`` (raw, tasks x transitions x T) of known
+    task identity; none needs a true hidden value.
+
+    - ``v_task_share``, ``u_task_share``: :func:`task_share` of ``v`` and of ``u``;
+    - ``ae``, ``recon``, ``swap``: RMS errors (normalised units) of ``dec(u, v)``, ``dec(u, 0)`` and
+      ``dec(u, v')`` with ``v'`` the code of another transition of the same task.
+    """
+    tau = torch.as_tensor(tau_NMT, dtype=torch.float32)
+    n, m, t = tau.shape
+    x_BT = model.normalizer(tau.reshape(n * m, t))
+    u_BU, v_BV = model.encoder(x_BT)
+    rng = np.random.default_rng([int(seed), 0x9A1])
+    other = torch.from_numpy((np.arange(m) + rng.integers(1, m, size=(n, m))) % m).reshape(-1)
+    rows = torch.arange(n).repeat_interleave(m) * m + other
+    dec = model.decoder
+    return {
+        "v_task_share": task_share(v_BV.reshape(n, m, -1)),
+        "u_task_share": task_share(u_BU.reshape(n, m, -1)),
+        "ae": float(rms_norm(dec(u_BU, v_BV), x_BT)),
+        "recon": float(rms_norm(dec.invariant(u_BU), x_BT)),
+        "swap": float(rms_norm(dec(u_BU, v_BV[rows]), x_BT)),
+        "tasks": n, "transitions": m,
+    }
