@@ -410,6 +410,7 @@ def test_toy_decomposition_identifies_v(toy_fit) -> None:
     result = probe(model, drift_env(), tasks=40, transitions=50, seed=1)
     assert result["r2_v"] > 0.9, result
     assert result["r2_u"] < 0.5, result
+    assert result["r2_u_beyond_s"] < 0.2 and -1 <= result["r2_s"] <= 1, result  # u adds little to s
     assert report["losses"]["ae/sim"][-1] < report["losses"]["ae/sim"][0]
     # The probe measures: another probe seed (other tasks) agrees, and each lies in the other's
     # interval over task resamples.

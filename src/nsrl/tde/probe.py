@@ -170,7 +170,10 @@ def probe(
         ``r2_v``/``r2_u`` (mean over hidden dimensions) with ``r2_v_ci95``/``r2_u_ci95`` (95%
         percentile intervals over bootstrap resamples of whole tasks), ``r2_v_per_dim``/
         ``r2_u_per_dim`` (by name), ``r2_v_task_mean`` (the same probe on each task's mean ``v``,
-        which shows how much is lost to per-transition noise), ``hidden_names``, ``tasks``,
+        which shows how much is lost to per-transition noise), ``r2_s`` (the same probe on the
+        state ``s`` alone: how much the task shows in where the policy's states lie, which ``u``,
+        holding ``s``, cannot avoid) and ``r2_u_beyond_s`` (what ``(s, u)`` reads beyond ``s``
+        alone: the task in ``u`` that the state does not explain), ``hidden_names``, ``tasks``,
         ``transitions``, ``folds``, ``env_steps``, ``seed``.
     """
     ns = as_nonstationary(env)
@@ -200,6 +203,13 @@ def probe(
     pred_u = crossfit_predictions(u_NMU, y_NMH, folds, lo, hi)
     r2_v = r2_score(y_NMH.reshape(flat), pred_v.reshape(flat))
     r2_u = r2_score(y_NMH.reshape(flat), pred_u.reshape(flat))
+    # the state alone: u must hold s (paired transitions share it), so where the state's
+    # distribution depends on the task, a linear read of u finds at least this much of it
+    pred_s = crossfit_predictions(tau_NMT[..., :obs_dim].astype(np.float64), y_NMH, folds, lo, hi)
+    r2_s = r2_score(y_NMH.reshape(flat), pred_s.reshape(flat))
+    pred_su = crossfit_predictions(np.concatenate([tau_NMT[..., :obs_dim], u_NMU], axis=-1).astype(np.float64),
+                                   y_NMH, folds, lo, hi)
+    r2_su = r2_score(y_NMH.reshape(flat), pred_su.reshape(flat))
     y_N1H = data.tasks_NH[:, None, :]
     pred_vm = crossfit_predictions(v_NMV.mean(axis=1, keepdims=True), y_N1H, folds, lo, hi)
     r2_vm = r2_score(data.tasks_NH, pred_vm[:, 0])
@@ -233,7 +243,8 @@ def probe(
         "r2_u": float(r2_u.mean()), "r2_u_ci95": [float(x) for x in ci_u],
         "r2_v_per_dim": dict(zip(names, map(float, r2_v), strict=True)),
         "r2_u_per_dim": dict(zip(names, map(float, r2_u), strict=True)),
-        "r2_v_task_mean": float(r2_vm.mean()),
+        "r2_v_task_mean": float(r2_vm.mean()), "r2_s": float(r2_s.mean()),
+        "r2_u_beyond_s": float(r2_su.mean() - r2_s.mean()),
         "hidden_names": names, "tasks": int(tasks), "transitions": int(transitions), "folds": int(folds),
         "env_steps": int(data.env_steps), "seed": int(seed),
     }
