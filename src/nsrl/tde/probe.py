@@ -207,8 +207,8 @@ def probe(
     # distribution depends on the task, a linear read of u finds at least this much of it
     pred_s = crossfit_predictions(tau_NMT[..., :obs_dim].astype(np.float64), y_NMH, folds, lo, hi)
     r2_s = r2_score(y_NMH.reshape(flat), pred_s.reshape(flat))
-    pred_su = crossfit_predictions(np.concatenate([tau_NMT[..., :obs_dim], u_NMU], axis=-1).astype(np.float64),
-                                   y_NMH, folds, lo, hi)
+    su_NMX = np.concatenate([tau_NMT[..., :obs_dim], u_NMU], axis=-1).astype(np.float64)
+    pred_su = crossfit_predictions(su_NMX, y_NMH, folds, lo, hi)
     r2_su = r2_score(y_NMH.reshape(flat), pred_su.reshape(flat))
     y_N1H = data.tasks_NH[:, None, :]
     pred_vm = crossfit_predictions(v_NMV.mean(axis=1, keepdims=True), y_N1H, folds, lo, hi)
