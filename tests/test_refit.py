@@ -21,6 +21,7 @@ def small_agent(window: int):
     fit.tasks, fit.transitions, fit.gan_steps, fit.ae_steps, fit.batch_size = 2, 100, 5, 10, 32
     fit.ae_layers, fit.gen_layers, fit.disc_layers, fit.u_dim = (16,), (16,), (16,), 4
     cfg.tde.filter_window, cfg.tde.refit_at, cfg.tde.refit_transitions = window, [10**9], 40
+    fit.task_switch_prob = 0.0 if window == 1 else 0.2  # the refit's stream switches tasks too
     env = make_env()
     return make_agent("tde-ogd", AgentBuild(SpaceSpec.from_env(env), cfg, 0, make_env)), env
 

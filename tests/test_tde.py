@@ -22,6 +22,7 @@ from nsrl.envs import HiddenParam, NonStationary
 from nsrl.errors import UsageError
 from nsrl.experiments.config import RunConfig, from_dict
 from nsrl.tde import TDEConfig, TDEModel, collect_task_data, fit_tde, probe
+from nsrl.tde.data import TaskSwitcher
 from nsrl.tde.filter import VFilter
 from nsrl.tde.fit import choose_pairs, config_from_dict, new_model
 from nsrl.tde.losses import (
@@ -315,6 +316,25 @@ def test_collect_task_data_shapes_and_fixed_tasks() -> None:
     np.testing.assert_allclose(s2 - s - a, np.broadcast_to(data.tasks_NH[:, None], s.shape), atol=1e-5)
     again = collect_task_data(drift_env(), 3, 20, seed=0)
     np.testing.assert_array_equal(again.tau_NMT, data.tau_NMT)
+
+
+def test_switching_collection_labels_every_transition_with_the_task_it_ran_under() -> None:
+    data = collect_task_data(drift_env(), 4, 50, seed=0, switch_prob=0.3)
+    assert data.tau_NMT.shape == (4, 50, 7) and data.env_steps == 200
+    s, a, s2 = data.tau_NMT[..., :2], data.tau_NMT[..., 2:4], data.tau_NMT[..., 5:]
+    np.testing.assert_allclose(s2 - s - a, np.broadcast_to(data.tasks_NH[:, None], s.shape), atol=1e-5)
+    env = drift_env()
+    switcher = TaskSwitcher(env, env.sample_tasks(4, np.random.default_rng(0)), 50, 0.3, seed=1)
+    switcher.start()
+    for _ in range(200):
+        switcher.before_step()
+    order = np.asarray(switcher.order)
+    assert np.bincount(order, minlength=4).tolist() == [50] * 4
+    assert 30 < np.count_nonzero(np.diff(order)) < 90  # about 0.3 x 200 x 3/4 switches, not one per task
+    np.testing.assert_array_equal(collect_task_data(drift_env(), 4, 50, seed=0, switch_prob=0.3).tau_NMT,
+                                  data.tau_NMT)
+    with pytest.raises(UsageError, match="task_switch_prob"):
+        TaskSwitcher(env, switcher.tasks_NH, 5, 1.5, seed=0)
 
 
 def test_collect_through_outer_wrappers() -> None:

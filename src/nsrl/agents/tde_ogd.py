@@ -250,7 +250,8 @@ class TDEAgent(SACAgent):
         acting = (self._obs, self._ctx, self._act, self._aug, self._last, self.tde_context.filter)
         assert self._make_env is not None
         data = collect_policy_task_data(
-            self._make_env, self.refit_cfg.tasks, self.refit_cfg.transitions, seed, self._policy_rollout
+            self._make_env, self.refit_cfg.tasks, self.refit_cfg.transitions, seed, self._policy_rollout,
+            switch_prob=self.refit_cfg.task_switch_prob,
         )
         self._obs, self._ctx, self._act, self._aug, self._last, self.tde_context.filter = acting
         report = refit_tde(self.model, data, self.refit_cfg, seed)
@@ -264,14 +265,17 @@ class TDEAgent(SACAgent):
         self.refits.append(report)
         return report
 
-    def _policy_rollout(self, env: Any, steps: int, seed: int) -> np.ndarray:
-        """``steps`` transitions of the exploring policy in ``env`` (task pinned by the caller)."""
+    def _policy_rollout(self, env: Any, steps: int, seed: int, before_step: Any = None) -> np.ndarray:
+        """``steps`` transitions of the exploring policy in ``env`` (tasks pinned by the caller,
+        or by ``before_step()`` before each step)."""
         from nsrl.experiments.rollout import Rollout  # lazy: experiments import the agents
 
         roll = Rollout(self, env, explore=True, learn=False)
         roll.reset(seed=seed)
         tau = np.empty((steps, self.model.tau_dim), dtype=np.float32)
         for m in range(steps):
+            if before_step is not None:
+                before_step()
             t = roll.step()
             tau[m] = self.model.transition(t.obs, t.action, t.reward, t.next_obs)
             if t.done:

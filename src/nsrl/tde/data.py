@@ -127,6 +127,83 @@ def collect_task(
     return random_transitions(env, transitions, seed, episode_steps)[0]
 
 
+class TaskSwitcher:
+    """Collects N fixed tasks in one stream that switches between them (not in the paper).
+
+    Before each step, with probability ``switch_prob`` (and always once the current task has its
+    ``per_task`` transitions) the env's task is pinned to another task, drawn uniformly from those
+    still short of transitions. The step then runs under the new task while its ``s`` still shows
+    the old one, as after a change of the env's own moving process; so the fit sees the states of
+    a changing env, labelled by the simulator's fixed tasks as Algorithm 1 needs. Every task gets
+    exactly ``per_task`` transitions (``N * per_task`` steps in all).
+    """
+
+    def __init__(self, env: NonStationary, tasks_NH: np.ndarray, per_task: int, switch_prob: float,
+                 seed: int) -> None:
+        if not 0 < switch_prob <= 1:
+            raise UsageError(f"task_switch_prob must be in (0, 1], got {switch_prob!r}")
+        self.env, self.tasks_NH = env, tasks_NH
+        self.per_task, self.switch_prob = per_task, float(switch_prob)
+        self.rng = np.random.default_rng([int(seed), 0x5717])
+        self.counts = np.zeros(len(tasks_NH), dtype=np.int64)
+        self.order: list[int] = []
+        self.current = -1
+
+    def before_step(self) -> None:
+        """Maybe switch; then book the coming step to the current task."""
+        full = self.current < 0 or self.counts[self.current] >= self.per_task
+        if full or self.rng.random() < self.switch_prob:
+            open_tasks = np.flatnonzero(self.counts < self.per_task)
+            if len(open_tasks) == 0:
+                raise RuntimeError("every task already has its transitions")
+            new = int(self.rng.choice(open_tasks))
+            if new != self.current:
+                self.env.set_task(self.tasks_NH[new])
+            self.current = new
+        self.counts[self.current] += 1
+        self.order.append(self.current)
+
+    def start(self) -> None:
+        """Pin a first task before the stream's reset (so the reset already runs under a task)."""
+        self.current = int(self.rng.integers(len(self.tasks_NH)))
+        self.env.set_task(self.tasks_NH[self.current])
+
+    def bucket(self, tau_ST: np.ndarray) -> np.ndarray:
+        """The stream's transitions sorted by task: shape ``(N, per_task, T)``."""
+        order = np.asarray(self.order)
+        if len(order) != len(tau_ST):
+            raise RuntimeError(f"{len(tau_ST)} transitions but {len(order)} booked steps")
+        return np.stack([tau_ST[order == i] for i in range(len(self.tasks_NH))])
+
+
+def _random_stream(env: NonStationary, steps: int, seed: int, before_step: Callable[[], None],
+                   episode_steps: int | None) -> np.ndarray:
+    """Random-policy transitions with ``before_step()`` called before each step (the switcher)."""
+    obs_dim, act_dim, discrete = space_dims(env)
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    out = np.empty((steps, 2 * obs_dim + act_dim + 1), dtype=np.float32)
+    t = 0
+    for m in range(steps):
+        before_step()
+        a = env.action_space.sample()
+        obs2, r, terminated, truncated, _ = env.step(a)
+        out[m] = transition_row(obs, a, r, obs2, act_dim, discrete)
+        t += 1
+        if terminated or truncated or (episode_steps is not None and t >= episode_steps):
+            (obs, _), t = env.reset(), 0
+        else:
+            obs = obs2
+    return out
+
+
+def transition_row(obs: Any, a: Any, r: float, obs2: Any, act_dim: int, discrete: bool) -> np.ndarray:
+    """``tau = concat(s, a, r, s')`` as float32 (a discrete action one-hot)."""
+    s_O = np.asarray(obs, dtype=np.float32).reshape(-1)
+    s2_O = np.asarray(obs2, dtype=np.float32).reshape(-1)
+    return np.concatenate([s_O, _action_vector(a, act_dim, discrete), np.array([r], dtype=np.float32), s2_O])
+
+
 def collect_task_data(
     env: EnvSource,
     n_tasks: int,
@@ -135,11 +212,13 @@ def collect_task_data(
     tasks_NH: np.ndarray | None = None,
     on_task: Callable[[int], None] | None = None,
     episode_steps: int | None = None,
+    switch_prob: float = 0.0,
 ) -> TaskData:
     """Algorithm 1's first loop: ``n_tasks`` tasks (uniform over the bounds unless given), M transitions each.
 
     ``on_task(i)`` is called after task ``i`` is collected (progress). The env is left with its
-    task pinned to the last one; call ``env.set_task(None)`` to free it.
+    task pinned to the last one; call ``env.set_task(None)`` to free it. With ``switch_prob > 0``
+    the tasks are collected in one stream that switches between them (:class:`TaskSwitcher`).
     """
     ns = as_nonstationary(env)
     if not ns.hidden_names:
@@ -154,25 +233,36 @@ def collect_task_data(
         tasks_NH = ns.sample_tasks(n_tasks, rng)
     seeds = rng.integers(0, 2**31 - 1, size=n_tasks)
     tasks_NH = np.asarray(tasks_NH, dtype=np.float64).reshape(n_tasks, -1)
-    per_task = []
-    for i in range(n_tasks):
-        per_task.append(collect_task(ns, tasks_NH[i], transitions, int(seeds[i]), episode_steps))
+    if switch_prob > 0:
+        switcher = TaskSwitcher(ns, tasks_NH, transitions, switch_prob, int(seeds[0]))
+        switcher.start()
+        stream = _random_stream(ns, n_tasks * transitions, int(seeds[0]), switcher.before_step, episode_steps)
+        tau_NMT = switcher.bucket(stream)
         if on_task is not None:
-            on_task(i)
-    tau_NMT = np.stack(per_task)
+            for i in range(n_tasks):
+                on_task(i)
+    else:
+        per_task = []
+        for i in range(n_tasks):
+            per_task.append(collect_task(ns, tasks_NH[i], transitions, int(seeds[i]), episode_steps))
+            if on_task is not None:
+                on_task(i)
+        tau_NMT = np.stack(per_task)
     return TaskData(
         tau_NMT=tau_NMT, tasks_NH=tasks_NH, hidden_names=ns.hidden_names,
         obs_dim=obs_dim, act_dim=act_dim, discrete=discrete, env_steps=n_tasks * transitions,
     )
 
 
-#: ``policy(env, transitions, seed) -> tau_MT``: transitions of some policy in ``env`` (whose task
-#: the caller has pinned), from ``env.reset(seed=seed)``, resetting at episode ends.
-PolicyRollout = Callable[[gym.Env, int, int], np.ndarray]
+#: ``policy(env, transitions, seed, before_step) -> tau_MT``: transitions of some policy in
+#: ``env`` from ``env.reset(seed=seed)``, resetting at episode ends, calling ``before_step()``
+#: (if given) before each step; the caller pins the tasks.
+PolicyRollout = Callable[[gym.Env, int, int, Callable[[], None] | None], np.ndarray]
 
 
 def collect_policy_task_data(
     make_env: Callable[[], gym.Env], n_tasks: int, transitions: int, seed: int, policy: PolicyRollout,
+    switch_prob: float = 0.0,
 ) -> TaskData:
     """Like :func:`collect_task_data`, but the transitions of each fixed task come from ``policy``
     (e.g. an agent's current policy) instead of uniform random actions.
@@ -190,14 +280,20 @@ def collect_policy_task_data(
         rng = np.random.default_rng([int(seed), 0x7DE, 0x90])
         tasks_NH = np.asarray(ns.sample_tasks(n_tasks, rng), dtype=np.float64).reshape(n_tasks, -1)
         seeds = rng.integers(0, 2**31 - 1, size=n_tasks)
-        per_task = []
-        for i in range(n_tasks):
-            ns.set_task(tasks_NH[i])
-            per_task.append(policy(env, transitions, int(seeds[i])))
+        if switch_prob > 0:
+            switcher = TaskSwitcher(ns, tasks_NH, transitions, switch_prob, int(seeds[0]))
+            switcher.start()
+            tau_NMT = switcher.bucket(policy(env, n_tasks * transitions, int(seeds[0]), switcher.before_step))
+        else:
+            per_task = []
+            for i in range(n_tasks):
+                ns.set_task(tasks_NH[i])
+                per_task.append(policy(env, transitions, int(seeds[i]), None))
+            tau_NMT = np.stack(per_task)
         ns.set_task(None)
     finally:
         env.close()
     return TaskData(
-        tau_NMT=np.stack(per_task), tasks_NH=tasks_NH, hidden_names=ns.hidden_names,
+        tau_NMT=tau_NMT, tasks_NH=tasks_NH, hidden_names=ns.hidden_names,
         obs_dim=obs_dim, act_dim=act_dim, discrete=discrete, env_steps=n_tasks * transitions,
     )

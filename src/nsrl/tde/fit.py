@@ -65,6 +65,12 @@ class TDEConfig:
     """N, the fixed tasks sampled uniformly over the hidden bounds (Algorithm 1, first loop)."""
     transitions: int = 2000
     """M, random-policy transitions collected per task."""
+    task_switch_prob: float = 0.0
+    """Not in the paper. 0: each fixed task is collected on its own (Algorithm 1). Above 0: the N
+    tasks are collected in one stream that switches to another of them with this probability
+    per step (:class:`~nsrl.tde.data.TaskSwitcher`), so the fit sees the states of a changing env
+    (just after a change the state still shows the old task), still labelled by fixed tasks.
+    Set it near the env's ``change_prob`` (0.1 at dynamics "high")."""
     cyclegan: bool = True
     """``False`` skips Algorithm 1 steps (1)-(2): no CycleGAN, no pairs, no ``L_sim``; the
     auto-encoder is fitted on the real transitions with the other terms unchanged. That is the
@@ -152,6 +158,8 @@ class TDEConfig:
         for f in ("gan_lr", "ae_lr"):
             if not float(getattr(self, f)) > 0:
                 raise UsageError(f"TDE config {f} must be > 0, got {getattr(self, f)!r}")
+        if not 0 <= self.task_switch_prob <= 1:
+            raise UsageError(f"TDE config task_switch_prob must be in [0, 1], got {self.task_switch_prob!r}")
         if not 0 <= self.gan_beta1 < 1:
             raise UsageError(f"TDE config gan_beta1 must be in [0, 1), got {self.gan_beta1!r}")
         for f in ("lambda_con", "w_ae", "w_sim", "w_recon", "w_var", "var_target", "w_swap"):
@@ -409,7 +417,8 @@ def fit_tde(
         if data is None:
             ns = as_nonstationary(env)
             with bars.phase("collect", cfg.tasks) as advance:
-                data = collect_task_data(ns, cfg.tasks, cfg.transitions, seed, on_task=lambda i: advance(1))
+                data = collect_task_data(ns, cfg.tasks, cfg.transitions, seed, on_task=lambda i: advance(1),
+                                         switch_prob=cfg.task_switch_prob)
             ns.set_task(None)
         seconds["collect"] = time.perf_counter() - t0
         model, report = _fit_on_data(data, cfg, seed, rng, bars, seconds)
