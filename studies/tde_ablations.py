@@ -42,6 +42,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "u_dim=44": {"u_dim": 44},
     "ae_steps=8000": {"ae_steps": 8000},
     "ae_lr=3e-3": {"ae_lr": 3e-3},
+    "switch": {"task_switch_prob": 0.1},
+    "switch+ae_steps=8000": {"task_switch_prob": 0.1, "ae_steps": 8000},
 }
 
 
@@ -54,27 +56,38 @@ def run_variant(name: str, seed: int, args: argparse.Namespace) -> dict[str, Any
     if args.save_models is not None:
         args.save_models.mkdir(parents=True, exist_ok=True)
         model.save(args.save_models / f"{args.env.replace('/', '_')}-{name}-s{seed}.pt")
-    probes = [probe(model, env, tasks=args.probe_tasks, transitions=args.probe_transitions, seed=p)
-              for p in args.probe_seeds]
+    probe_env = make_env(args.env, hidden=args.hidden or None, dynamics=args.dynamics,
+                         uncertainty=args.uncertainty)
+    probes = [probe(model, probe_env, tasks=args.probe_tasks, transitions=args.probe_transitions, seed=p,
+                    changing_steps=args.changing_steps) for p in args.probe_seeds]
     env.close()
+    probe_env.close()
+    changing = {}
+    if args.changing_steps:
+        changing = {"changing": {"steps": args.changing_steps, "dynamics": args.dynamics,
+                                 "uncertainty": args.uncertainty},
+                    "r2_v_changing": [round(p["r2_v_changing"], 4) for p in probes]}
     return {
         "variant": name, "env": args.env, "hidden": args.hidden, "fit_seed": seed,
         "fit_s": round(fit_s, 1), "env_steps": report["env_steps"], "probe_tasks": args.probe_tasks,
         "probe_transitions": args.probe_transitions, "probe_seeds": args.probe_seeds,
-        **{k: [round(p[k], 4) for p in probes] for k in ("r2_v", "r2_u", "r2_v_task_mean")},
+        **{k: [round(p[k], 4) for p in probes] for k in ("r2_v", "r2_u", "r2_v_task_mean", "r2_u_beyond_s")},
         "r2_v_ci95": [[round(x, 4) for x in p["r2_v_ci95"]] for p in probes],
+        "quality": {k: round(v, 4) for k, v in report["quality"].items()}, **changing,
     }
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     lines = ["| variant | fit seed | r2_v per probe seed | mean | r2_u mean | r2_v of task means, mean"
-             " | fit s |",
-             "|---|---|---|---|---|---|---|"]
+             " | r2_v_changing, mean | v_task_share | fit s |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         v = ", ".join(f"{x:.2f}" for x in r["r2_v"])
+        changing = f"{statistics.fmean(r['r2_v_changing']):.2f}" if "r2_v_changing" in r else "-"
+        share = f"{r['quality']['v_task_share']:.2f}" if "quality" in r else "-"
         lines.append(f"| {r['variant']} | {r['fit_seed']} | {v} | {statistics.fmean(r['r2_v']):.2f} |"
                      f" {statistics.fmean(r['r2_u']):.2f} | {statistics.fmean(r['r2_v_task_mean']):.2f} |"
-                     f" {r['fit_s']:.0f} |")
+                     f" {changing} | {share} | {r['fit_s']:.0f} |")
     return "\n".join(lines)
 
 
@@ -89,6 +102,10 @@ def main() -> None:
     ap.add_argument("--probe-seeds", type=int, nargs="+", default=[2, 7])
     ap.add_argument("--probe-tasks", type=int, default=200)
     ap.add_argument("--probe-transitions", type=int, default=100)
+    ap.add_argument("--changing-steps", type=int, default=0,
+                    help="also score v along this many steps of the moving process (r2_v_changing)")
+    ap.add_argument("--dynamics", default=None, help="the moving process's dynamics (with --changing-steps)")
+    ap.add_argument("--uncertainty", default=None, help="its uncertainty (with --changing-steps)")
     ap.add_argument("--save-models", type=Path, metavar="DIR", help="keep every fitted model here")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, required=True, help="JSON lines, appended; done variants skipped")
