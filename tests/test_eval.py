@@ -91,6 +91,7 @@ def test_tde_probe_along_a_tde_agents_own_episodes(tmp_path):
     out = json.loads(nsrl("tde", "probe", "--run", run, "--episodes", 2, "--json").stdout)
     assert out["transitions"] == 400 and out["agent"] == "tde" and set(out["r2_v_per_dim"]) == {"m"}
     assert np.isfinite(out["r2_v"]) and np.isfinite(out["r2_u"])
+    assert np.isfinite(out["r2_s"]) and np.isfinite(out["r2_u_beyond_s"])
 
 
 BAD = [

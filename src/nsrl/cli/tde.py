@@ -55,7 +55,7 @@ def add_tde_commands(subparsers: Any) -> None:
                    help="also score v along this many random-policy steps of the moving process")
     p.add_argument("--dynamics", help="the moving process for --changing-steps: low|high or a number")
     p.add_argument("--uncertainty", help="the moving process for --changing-steps: low|mid|high or a number")
-    p.add_argument("--episodes", type=int, help="with --run: episodes, even fit, odd score (default 20)")
+    p.add_argument("--episodes", type=int, help="with --run: episodes, even fit, odd score (default 100)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -165,6 +165,8 @@ def cmd_probe(a: argparse.Namespace) -> int:
         print(f"r2_v {result['r2_v']:.3f} [95% {lo:.3f}, {hi:.3f}] ({per}); r2_u {result['r2_u']:.3f};"
               f" r2_v_task_mean {result['r2_v_task_mean']:.3f}"
               f" [{result['tasks']} tasks x {result['transitions']} transitions, {result['folds']} folds]")
+        print(f"the state alone: r2_s {result['r2_s']:.3f};"
+              f" u beyond it: r2_u_beyond_s {result['r2_u_beyond_s']:.3f}")
         for key in ("r2_v_filtered", "r2_v_changing", "r2_v_filtered_changing"):
             if key in result:
                 print(f"{key} {result[key]:.3f}")
@@ -193,14 +195,15 @@ def _probe_run(a: argparse.Namespace) -> int:
     _check_filter(a)
     _seed(a)  # checks it
     _set_threads(a)
-    result = onpolicy_probe(a.run, 20 if a.episodes is None else a.episodes, a.seed,
+    result = onpolicy_probe(a.run, 100 if a.episodes is None else a.episodes, a.seed,
                             filter_window=a.filter_window,
                             filter_reset_z=a.filter_reset_z)
     if a.json:
         print(json.dumps(result, indent=2))
     else:
         per = ", ".join(f"{k} {v:.3f}" for k, v in result["r2_v_per_dim"].items())
-        print(f"r2_v {result['r2_v']:.3f} ({per}); r2_u {result['r2_u']:.3f}"
+        print(f"r2_v {result['r2_v']:.3f} ({per}); r2_u {result['r2_u']:.3f}; the state alone"
+              f" {result['r2_s']:.3f}, u beyond it {result['r2_u_beyond_s']:.3f}"
               f" [{result['episodes']} episodes, {result['transitions']} transitions of the agent's own]")
     return 0
 

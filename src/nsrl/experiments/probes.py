@@ -7,7 +7,12 @@ non-stationary env (the protocol of :mod:`nsrl.experiments.evaluation`), how wel
 map from ``v = enc(s_t, a_t, r_t, s_{t+1})|_V`` predict the hidden value that acted during that
 transition? The map is fitted on the even episodes and scored (R^2) on the odd ones, its
 predictions clipped to the hidden bounds as ``nsrl tde probe`` clips them; the same is done from
-``u`` (a good decomposition keeps it low).
+``u`` (a good decomposition keeps it low), from the state ``s`` alone (``r2_s``: how much where a trained
+policy's states lie already tells of the hidden value) and from ``(s, u)`` beyond ``s``
+(``r2_u_beyond_s``).
+
+100 episodes by default: two probe seeds then agree within 0.01 on a Nav2D run, where at 20
+episodes they differed by 0.2 (``docs/tde.md``).
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ class CodeLog:
 
     def __init__(self, model: TDEModel) -> None:
         self.model = model
-        self.rows: dict[str, list[Any]] = {"u": [], "v": [], "hidden": [], "episode": [], "changed": []}
+        self.rows: dict[str, list[Any]] = {k: [] for k in ("u", "v", "s", "hidden", "episode", "changed")}
         self._episode = 0
 
     @torch.no_grad()
@@ -41,6 +46,7 @@ class CodeLog:
         u, v = self.model.encode(tau)
         self.rows["u"].append(u[0].numpy())
         self.rows["v"].append(v[0].numpy())
+        self.rows["s"].append(np.asarray(t.obs, dtype=np.float64).reshape(-1))
         self.rows["hidden"].append(np.asarray(t.info["hidden"], dtype=np.float64))
         self.rows["episode"].append(self._episode)
         self.rows["changed"].append(bool(t.next_info.get("task_changed", False)))
@@ -49,7 +55,7 @@ class CodeLog:
 
 
 def onpolicy_probe(
-    out: Path, episodes: int = 20, seed: int | None = None, make: EnvFactory | None = None,
+    out: Path, episodes: int = 100, seed: int | None = None, make: EnvFactory | None = None,
     filter_window: int | None = None, filter_reset_z: float | None = None,
 ) -> dict[str, Any]:
     """The on-policy probe of the run in ``out`` (see the module docstring), as a JSON-able dict.
@@ -86,6 +92,8 @@ def onpolicy_probe(
         return r2_score(d["hidden"][test], pred)
 
     r2_v, r2_u = score(d["v"]), score(d["u"])
+    r2_s = score(d["s"])  # where the policy's states lie already tells this much (u holds s)
+    r2_su = score(np.concatenate([d["s"], d["u"]], axis=1))
     names = list(run.spec.hidden_names)
     extra: dict[str, Any] = {}
     window = filter_window if filter_window is not None else run.cfg.tde.filter_window
@@ -100,6 +108,7 @@ def onpolicy_probe(
         "run": str(out), "agent": run.cfg.agent, "checkpoint_step": state["loop"]["step"],
         "episodes": episodes, "seed": first, "transitions": len(d["v"]),
         "r2_v": float(r2_v.mean()), "r2_u": float(r2_u.mean()),
+        "r2_s": float(r2_s.mean()), "r2_u_beyond_s": float(r2_su.mean() - r2_s.mean()),
         "r2_v_per_dim": dict(zip(names, map(float, r2_v), strict=True)),
         "r2_u_per_dim": dict(zip(names, map(float, r2_u), strict=True)),
         "changed_frac": float(d["changed"].mean()),
