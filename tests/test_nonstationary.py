@@ -128,3 +128,41 @@ def test_gymnasium_env_without_hidden_is_stationary():
         ref, *_ = plain.step(a)
         np.testing.assert_array_equal(obs, ref)
         assert not info["task_changed"] and info["hidden"].shape == (0,)
+
+
+def test_change_at_episode_moves_the_hidden_value_only_at_resets():
+    env = pendulum(dynamics=0.5, change_at="episode")
+    _, info = env.reset(seed=3)
+    assert not info["task_changed"]
+    per_episode, changes = [], 0
+    for _ in range(200):
+        values = {tuple(info["hidden"])}
+        for _ in range(5):
+            _, _, _, _, step_info = env.step(env.action_space.sample())
+            assert not step_info["task_changed"]
+            values.add(tuple(step_info["hidden"]))
+        assert len(values) == 1  # constant within the episode
+        per_episode.append(values.pop())
+        _, info = env.reset()
+        changes += bool(info["task_changed"])
+        assert info["task_changed"] == (tuple(info["hidden"]) != per_episode[-1])
+    assert 70 < changes < 130  # about change_prob (0.5) of the 200 resets
+    stepwise = pendulum(dynamics=0.5)
+    stepwise.reset(seed=3)
+    assert sum(stepwise.step(stepwise.action_space.sample())[4]["task_changed"] for _ in range(100)) > 30
+
+
+def test_change_at_is_checked_and_reaches_gym_make():
+    with pytest.raises(UsageError, match=r"change_at must be one of step\|episode"):
+        pendulum(change_at="sometimes")
+    with pytest.raises(UsageError, match="reset_each_episode already redraws"):
+        pendulum(change_at="episode", reset_each_episode=True)
+    env = gym.make("nsrl/Nav2D-v0", change_at="episode", dynamics="high")
+    env.reset(seed=0)
+    hidden = set()
+    for _ in range(30):
+        _, _, terminated, truncated, info = env.step(env.action_space.sample())
+        hidden.add(tuple(info["hidden"]))
+        if terminated or truncated:
+            break
+    assert len(hidden) == 1

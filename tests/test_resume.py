@@ -68,3 +68,17 @@ def test_resume_with_more_steps_extends_a_finished_run(tmp_path):
         assert records[0]["git"] == head.stdout.strip() and isinstance(records[0]["git_dirty"], bool)
     nsrl("train", *PENDULUM, "--steps", 200, "--out", run, "--force", *FAST)
     assert [r["event"] for r in provenance.read(run)] == ["start"]  # --force starts the record afresh
+
+
+def test_change_at_episode_is_saved_and_resumes_exactly(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    args = [*PENDULUM, "--agent", "oracle", "--seed", 2, "--checkpoint-every", 200, "--dynamics", "high",
+            "--change-at", "episode", *FAST]
+    nsrl("train", *args, "--steps", 800, "--out", a)
+    nsrl("train", *args, "--steps", 400, "--out", b)
+    nsrl("train", "--resume", b, "--steps", 800)
+    assert table(b) == table(a)
+    assert 'change_at = "episode"' in (a / "config.toml").read_text()
+    p = nsrl("train", "--env", "Pendulum-v1", "--agent", "sac", "--steps", 100, "--out", tmp_path / "c",
+             "--change-at", "episode", check=False)
+    assert p.returncode == 2 and "no hidden parameter for --change-at" in p.stderr

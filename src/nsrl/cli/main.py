@@ -42,6 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--task", type=str, metavar="V1,V2,..", help="fix the hidden parameter (a fixed task)")
     t.add_argument("--reset-each-episode", action="store_true", default=None,
                    help="redraw the hidden value at every reset")
+    t.add_argument("--change-at", choices=("step", "episode"),
+                   help="when the hidden value may change: after every step (default) or only at resets")
     t.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE", help="base env keyword")
     t.add_argument("--config", type=Path, help="TOML file of settings (flags override it)")
     t.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
@@ -93,6 +95,7 @@ def _train_config(a: argparse.Namespace) -> Any:
         ("env", "hidden"): a.hidden,
         ("env", "task"): _task(a.task) if a.task else None,
         ("env", "reset_each_episode"): a.reset_each_episode,
+        ("env", "change_at"): a.change_at,
         ("train", "steps"): a.steps,
         ("train", "seed"): a.seed,
         ("train", "checkpoint_every"): a.checkpoint_every,
@@ -131,7 +134,8 @@ def _refuse_process_flags_without_hidden(a: argparse.Namespace, cfg: Any) -> Non
     if cfg.env.id in NSRL_ENVS or cfg.env.hidden:
         return
     given = [flag for flag, value in (("--dynamics", a.dynamics), ("--uncertainty", a.uncertainty),
-                                      ("--task", a.task), ("--reset-each-episode", a.reset_each_episode))
+                                      ("--task", a.task), ("--reset-each-episode", a.reset_each_episode),
+                                      ("--change-at", a.change_at))
              if value is not None]
     if given:
         raise UsageError(f"{cfg.env.id} has no hidden parameter for {given[0]} to move; name one with"
@@ -192,6 +196,8 @@ def cmd_envs(a: argparse.Namespace) -> int:
           " with --hidden NAME=LOW:HIGH)")
     print(f"--dynamics presets (change probability): {DYNAMICS_PRESETS}")
     print(f"--uncertainty presets (autocorrelation): {UNCERTAINTY_PRESETS}")
+    print("--change-at step|episode: the hidden value may change after every step (default) or only"
+          " at resets (constant within an episode)")
     return 0
 
 

@@ -13,6 +13,9 @@ from nsrl.errors import UsageError
 
 Setter = Callable[[gym.Env, str, float], None]
 
+#: When the hidden process moves: after every env step (the paper's setting) or only at resets.
+CHANGE_AT = ("step", "episode")
+
 
 def attribute_setter(env: gym.Env, name: str, value: float) -> None:
     """Default setter for plain gymnasium envs: ``setattr(env.unwrapped, name, value)``."""
@@ -66,6 +69,11 @@ class NonStationary(gym.Wrapper, gym.utils.RecordConstructorArgs):
     By default the process runs on across episodes (lifelong); ``reset_each_episode=True`` draws a
     new initial value at every reset. A task change is never a termination or a truncation.
 
+    ``change_at="episode"`` (LILAC's setting, a DP-MDP) lets the process take its step -- the same
+    clipped AR(1) jump, with probability ``change_prob`` -- only at each reset after the first, so
+    ``v`` is constant within an episode and correlated across episodes; the default ``"step"``
+    moves it after every env step.
+
     Example:
         >>> env = NonStationary(gym.make("Pendulum-v1"), [HiddenParam("m", 0.5, 2.0)],
         ...                     change_prob=0.1, autocorrelation=0.5)
@@ -84,11 +92,19 @@ class NonStationary(gym.Wrapper, gym.utils.RecordConstructorArgs):
         task: Sequence[float] | None = None,
         reset_each_episode: bool = False,
         sigma: Sequence[float] | None = None,
+        change_at: str = "step",
     ) -> None:
+        if change_at not in CHANGE_AT:
+            raise UsageError(f"change_at must be one of {'|'.join(CHANGE_AT)}, got {change_at!r}")
+        if change_at == "episode" and reset_each_episode:
+            raise UsageError("reset_each_episode already redraws the hidden value at every reset;"
+                             " drop change_at='episode' (or reset_each_episode)")
         gym.utils.RecordConstructorArgs.__init__(
             self, params=list(params), change_prob=change_prob, autocorrelation=autocorrelation,
             setter=setter, task=task, reset_each_episode=reset_each_episode, sigma=sigma,
+            change_at=change_at,
         )
+        self.change_at = change_at
         gym.Wrapper.__init__(self, env)
         self.process = HiddenProcess(params, change_prob, autocorrelation, sigma=sigma)
         self.setter = setter
@@ -127,17 +143,20 @@ class NonStationary(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if seed is not None or self._rng is None:
             # Own stream, derived from the reset seed, so the base env's draws stay its own.
             self._rng = np.random.default_rng(None if seed is None else [int(seed), 0x5EED])
+        changed = False
         if not self._started or self.reset_each_episode:
             self.process.reset(self._rng)
             self._started = True
+        elif self.change_at == "episode":
+            changed = self.process.step(self._rng)
         obs, info = self.env.reset(seed=seed, options=options)
         self._apply()  # after the base reset, which may rebuild the simulation
-        return obs, self._info(info, changed=False)
+        return obs, self._info(info, changed=changed)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         assert self._rng is not None, "call reset() before step()"
-        changed = self.process.step(self._rng)
+        changed = self.change_at == "step" and self.process.step(self._rng)
         if changed:
             self._apply()
         return obs, reward, terminated, truncated, self._info(info, changed)

@@ -56,7 +56,7 @@ NSRL_ENVS: dict[str, NsrlEnv] = {
 #: Keyword arguments that configure the hidden process rather than the base env.
 PROCESS_KEYS = frozenset(
     {"hidden", "dynamics", "uncertainty", "change_prob", "autocorrelation", "task",
-     "reset_each_episode", "sigma"}
+     "reset_each_episode", "sigma", "change_at"}
 )
 
 
@@ -113,13 +113,15 @@ def make_env(
     sigma: Sequence[float] | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
     render_mode: str | None = None,
+    change_at: str = "step",
 ) -> NonStationary:
     """Make ``env_id`` non-stationary.
 
     ``env_id`` is an nsrl id (its hidden parameters are built in; ``hidden`` selects among them or
     narrows their ranges) or any gymnasium id, whose ``hidden`` entries ``NAME=LOW:HIGH`` name
     numeric attributes of ``env.unwrapped``. ``change_prob``/``autocorrelation`` override the
-    ``dynamics``/``uncertainty`` presets.
+    ``dynamics``/``uncertainty`` presets. ``change_at="episode"`` moves the hidden value only at
+    resets (LILAC's setting), ``"step"`` (default) after every step.
 
     Example:
         >>> env = make_env("Pendulum-v1", hidden=["m=0.5:2.0", "g=8:12"], uncertainty="high")
@@ -152,6 +154,7 @@ def make_env(
         task=task,
         reset_each_episode=reset_each_episode,
         sigma=sigma,
+        change_at=change_at,
         **({"setter": setter} if setter is not None else {}),
     )
     return wrapper

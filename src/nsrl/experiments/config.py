@@ -37,6 +37,9 @@ class EnvConfig:
     """A fixed task (one value per hidden parameter); empty = the process moves."""
     reset_each_episode: bool = False
     """Redraw the hidden value at every reset instead of running on across episodes."""
+    change_at: str = "step"
+    """When the hidden process moves: ``step`` (after every env step, the paper's setting) or
+    ``episode`` (only at resets, so ``v`` is constant within an episode: LILAC's DP-MDP)."""
     kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments for the base env's constructor / ``gymnasium.make``."""
 

@@ -62,6 +62,7 @@ def env_factory(cfg: RunConfig) -> EnvFactory:
             uncertainty=e.uncertainty,
             task=e.task or None,
             reset_each_episode=e.reset_each_episode,
+            change_at=e.change_at,
             env_kwargs=e.kwargs,
             render_mode=render_mode,
         )
