@@ -37,7 +37,14 @@ def cli_json(*args: str) -> dict:
     return json.loads(out.stdout)
 
 
+CACHE = "tde_variants_measure.json"
+
+
 def measure(run: Path) -> dict:
+    """The run's numbers; cached in the run folder (``tde_variants_measure.json``) once measured."""
+    cache = run / CACHE
+    if cache.is_file():
+        return json.loads(cache.read_text())
     row = summarize(run)
     cfg = load_run_config(run)
     onp = cli_json("tde", "probe", "--run", str(run), "--episodes", "100")
@@ -45,7 +52,7 @@ def measure(run: Path) -> dict:
     fixed = cli_json("tde", "probe", str(model), "--env", cfg.env.id, "--seed", "2", "--changing-steps",
                      "20000", "--dynamics", str(cfg.env.dynamics), "--uncertainty", str(cfg.env.uncertainty))
     report = json.loads((run / "tde_report.json").read_text())
-    return {
+    out = {
         "run": str(run), "seed": row["seed"], "train": row["train"], "eval": row["eval"],
         "wall_s": row["wall"], "onpolicy_r2_v": onp["r2_v"], "onpolicy_r2_u": onp["r2_u"],
         "onpolicy_r2_s": onp["r2_s"], "probe_model": model.name, "r2_v": fixed["r2_v"],
@@ -53,6 +60,8 @@ def measure(run: Path) -> dict:
         "fit_env_steps": report.get("env_steps", 0), "refit_env_steps": report.get("refit_env_steps", 0),
         "v_task_share": report.get("quality", {}).get("v_task_share"),
     }
+    cache.write_text(json.dumps(out))
+    return out
 
 
 def paired(a: list[float], b: list[float], rng: np.random.Generator) -> str:
@@ -69,7 +78,13 @@ def main() -> None:
     ap.add_argument("--b", required=True)
     ap.add_argument("--seeds", type=int, nargs="+", required=True)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--measure-only", nargs="+", type=Path, metavar="RUN",
+                    help="only measure (and cache) these finished runs")
     args = ap.parse_args()
+    if args.measure_only:
+        for run in args.measure_only:
+            print(json.dumps(measure(run)))
+        return
     args.out.mkdir(parents=True, exist_ok=True)
     rows = {"a": [], "b": []}
     with open(args.out / "runs.jsonl", "w") as f:

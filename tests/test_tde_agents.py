@@ -105,3 +105,15 @@ def test_bad_refit_settings_are_refused_in_one_line(tmp_path):
                  "--set", f"tde.refit_at={value}", check=False)
         assert p.returncode == 2 and words in p.stderr and len(p.stderr.splitlines()) == 1, p.stderr
         assert not (tmp_path / "x").exists()
+
+
+def test_paper_flag_gives_the_papers_tde_whatever_the_additions_say():
+    from nsrl.agents.tde_ogd import TDEAgentConfig
+    from nsrl.tde import TDEConfig
+
+    cfg = TDEAgentConfig(refit_at=[100], filter_window=3, fit=TDEConfig(task_switch_prob=0.2, ae_steps=50),
+                         paper=True)
+    paper = cfg.effective()
+    assert paper.refit_at == [] and paper.filter_window == 1 and paper.fit.task_switch_prob == 0.0
+    assert paper.fit.ae_steps == 50  # the other settings stay
+    assert TDEAgentConfig(refit_at=[100]).effective().refit_at == [100]

@@ -86,6 +86,11 @@ class TDEAgentConfig:
     refit_ae_steps: int | None = None
     """Auto-encoder steps per refit; ``None`` = ``fit.ae_steps``."""
 
+    paper: bool = False
+    """``True``: the paper's TDE (Algorithm 1 as written) whatever the fields above say: each fixed
+    task collected on its own (``fit.task_switch_prob = 0``), no refits (``refit_at = []``), the
+    policy on one transition's ``v`` (``filter_window = 1``). The other settings are kept."""
+
     def __post_init__(self) -> None:
         VFilter(self.filter_window, self.filter_reset_z)  # validates both, one line on error
         steps = list(self.refit_at)
@@ -97,6 +102,12 @@ class TDEAgentConfig:
             value = getattr(self, f)
             if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 2):
                 raise UsageError(f"tde.{f} must be an integer >= 2 or unset, got {value!r}")
+
+    def effective(self) -> TDEAgentConfig:
+        """The settings in force: with ``paper`` set, the paper's TDE (see ``paper``)."""
+        if not self.paper:
+            return self
+        return replace(self, refit_at=[], filter_window=1, fit=replace(self.fit, task_switch_prob=0.0))
 
     def refit_config(self, cyclegan: bool) -> TDEConfig:
         """The settings of each refit: ``fit``'s, with the ``refit_*`` overrides."""
@@ -199,16 +210,17 @@ class TDEAgent(SACAgent):
                 " (--hidden NAME=LOW:HIGH) or use sac"
             )
         cfg = b.config
-        fit_cfg = cfg.tde.fit if cyclegan else replace(cfg.tde.fit, cyclegan=False)
-        model, self.tde_report = obtain_tde(b, fit_cfg, cfg.tde.file)
+        tde_cfg = cfg.tde.effective()
+        fit_cfg = tde_cfg.fit if cyclegan else replace(tde_cfg.fit, cyclegan=False)
+        model, self.tde_report = obtain_tde(b, fit_cfg, tde_cfg.file)
         make_opt = ogd_optimizer(cfg.ogd) if ogd else adam
-        context = TDEContext(model, cfg.tde.filter_window, cfg.tde.filter_reset_z)
+        context = TDEContext(model, tde_cfg.filter_window, tde_cfg.filter_reset_z)
         super().__init__(b.spec, cfg.sac, b.seed, context=context, make_optimizer=make_opt)
         self.name = name  # type: ignore[misc]
         self.model = model
         self.tde_context = context
-        self.refit_at = list(cfg.tde.refit_at)
-        self.refit_cfg = cfg.tde.refit_config(cyclegan)
+        self.refit_at = list(tde_cfg.refit_at)
+        self.refit_cfg = tde_cfg.refit_config(cyclegan)
         self.refits: list[dict[str, Any]] = []
         self._seed = b.seed
         self._make_env = b.make_env

@@ -96,7 +96,7 @@ def onpolicy_probe(
     r2_su = score(np.concatenate([d["s"], d["u"]], axis=1))
     names = list(run.spec.hidden_names)
     extra: dict[str, Any] = {}
-    window = filter_window if filter_window is not None else run.cfg.tde.filter_window
+    window = filter_window if filter_window is not None else run.cfg.tde.effective().filter_window
     reset_z = filter_reset_z if filter_reset_z is not None else run.cfg.tde.filter_reset_z
     if window > 1:
         starts = np.r_[True, d["episode"][1:] != d["episode"][:-1]]
