@@ -73,7 +73,7 @@ class TDEAgentConfig:
     """With ``filter_window > 1``: restart the mean when a new ``v`` lies more than this many of
     the fit's within-task deviations from it (a detected change of task); 0 = never restart."""
 
-    refit_at: list[int] = field(default_factory=list)
+    refit_at: list[int] = field(default_factory=lambda: [5000, 15000])
     """RL env steps at which the TDE is fitted again (not in the paper): fixed tasks are pinned in a
     fresh env as for the first fit, but the transitions come from the agent's current exploring
     policy, so the TDE sees the states the agent visits; fresh CycleGANs pair them and the

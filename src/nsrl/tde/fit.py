@@ -65,12 +65,13 @@ class TDEConfig:
     """N, the fixed tasks sampled uniformly over the hidden bounds (Algorithm 1, first loop)."""
     transitions: int = 2000
     """M, random-policy transitions collected per task."""
-    task_switch_prob: float = 0.0
-    """Not in the paper. 0: each fixed task is collected on its own (Algorithm 1). Above 0: the N
-    tasks are collected in one stream that switches to another of them with this probability
-    per step (:class:`~nsrl.tde.data.TaskSwitcher`), so the fit sees the states of a changing env
-    (just after a change the state still shows the old task), still labelled by fixed tasks.
-    Set it near the env's ``change_prob`` (0.1 at dynamics "high")."""
+    task_switch_prob: float = 0.1
+    """Not in the paper. 0: each fixed task is collected on its own (Algorithm 1 as written; an
+    agent's ``tde.paper = true`` forces it). Above 0 (default 0.1, the change probability of
+    dynamics "high"): the N tasks are collected in one stream that switches to another of them
+    with this probability per step (:class:`~nsrl.tde.data.TaskSwitcher`), so the fit sees the
+    states of a changing env (just after a change the state still shows the old task), still
+    labelled by fixed tasks. ``docs/tde.md`` has the measurements."""
     cyclegan: bool = True
     """``False`` skips Algorithm 1 steps (1)-(2): no CycleGAN, no pairs, no ``L_sim``; the
     auto-encoder is fitted on the real transitions with the other terms unchanged. That is the
@@ -84,8 +85,9 @@ class TDEConfig:
     uniformly from all N(N-1)/2 (need not connect the tasks)."""
     gan_steps: int = 1000
     """Optimiser steps of each pair's CycleGAN (one G step and one D step each)."""
-    ae_steps: int = 4000
-    """Optimiser steps of the auto-encoder (how the probe responds to more: ``docs/tde.md``)."""
+    ae_steps: int = 8000
+    """Optimiser steps of the auto-encoder: 8000 read the hidden value better than 4000 on every
+    Nav2D fit seed (``docs/tde.md``)."""
     batch_size: int = 128
     """Minibatch size of both phases (for the CycleGAN: per task). Compute-bound on a CPU."""
     gan_lr: float = 1e-3
