@@ -6,11 +6,16 @@ steps), then SAC acts and learns on ``(s_t, v_t)`` with ``v_0 = 0`` at reset and
 and critic's gradients pass through a sliding-window OGD (each network its own window).
 ``tde``: the same without OGD. ``te-ogd``: an auto-encoder fitted on sampled transitions without
 CycleGAN pairs (no ``L_sim``), with OGD (the paper's Figure 5 ablation).
+
+By default (nsrl's TDE, ``docs/tde.md``) the TDE is refitted on the agent's own policy during
+training (``tde.refit_at``) and its fit collects the fixed tasks in a switching stream;
+``tde.paper = true`` gives the paper's single fit.
 """
 
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -26,7 +31,9 @@ from nsrl.errors import UsageError
 from nsrl.optim.flat import FlatAdam
 from nsrl.optim.ogd import SlidingWindowOGD
 from nsrl.tde import TDEConfig, TDEModel, fit_tde
+from nsrl.tde.data import collect_policy_task_data
 from nsrl.tde.filter import VFilter
+from nsrl.tde.fit import refit_tde
 
 TDE_FILE = "tde.pt"
 TDE_REPORT = "tde_report.json"
@@ -251,11 +258,6 @@ class TDEAgent(SACAgent):
     def refit(self) -> dict[str, Any]:
         """Fit the TDE again on fixed tasks under the current exploring policy, then recompute the
         ``v`` in the replay buffer and the one the policy acts on now. Deterministic for a seed."""
-        import time
-
-        from nsrl.tde.data import collect_policy_task_data
-        from nsrl.tde.fit import refit_tde
-
         t0 = time.perf_counter()
         k = len(self.refits)
         seed = int(np.random.default_rng([self._seed, 0x2EF1, k]).integers(0, 2**31 - 1))
