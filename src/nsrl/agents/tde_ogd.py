@@ -311,8 +311,7 @@ class TDEAgent(SACAgent):
         obs, nxt = buf.obs[order], buf.next_obs[order]
         cont = torch.zeros(n, dtype=torch.bool)
         cont[1:] = (obs[1:] == nxt[:-1]).all(dim=1)
-        low, high = torch.from_numpy(self.spec.act_low), torch.from_numpy(self.spec.act_high)
-        act_env = low + 0.5 * (buf.act[order] + 1.0) * (high - low)
+        act_env = torch.from_numpy(self.spec.to_env_action(buf.act[order].numpy()))
         tau = torch.cat([obs[:, :od], act_env, buf.rew[order, None], nxt[:, :od]], dim=1)
         next_v = self.tde_context.encode_chains(tau, (~cont).numpy())
         v = torch.zeros_like(next_v)

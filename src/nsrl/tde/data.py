@@ -86,36 +86,40 @@ def _action_vector(a: Any, act_dim: int, discrete: bool) -> np.ndarray:
 
 
 def random_transitions(
-    env: NonStationary, transitions: int, seed: int, episode_steps: int | None = None
+    env: NonStationary, transitions: int, seed: int, episode_steps: int | None = None,
+    before_step: Callable[[], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``transitions`` random-policy transitions from ``reset(seed)``, resetting at episode ends.
 
     Returns ``tau_MT`` (float32), the hidden value each transition ran under ``hidden_MH``, and
     ``starts_M`` (where episodes begin). ``episode_steps`` cuts episodes short (a reset after that
-    many steps), see ``TDEConfig``. Whether the task is pinned is the caller's choice.
+    many steps), see ``TDEConfig``. Whether the task is pinned is the caller's choice;
+    ``before_step()``, if given, is called before each step (e.g. a :class:`TaskSwitcher`).
     """
     obs_dim, act_dim, discrete = space_dims(env)
     env.action_space.seed(seed)
-    obs, info = env.reset(seed=seed)
+    obs, _ = env.reset(seed=seed)
     out = np.empty((transitions, 2 * obs_dim + act_dim + 1), dtype=np.float32)
     hidden = np.empty((transitions, len(env.hidden_names)), dtype=np.float64)
     starts = np.zeros(transitions, dtype=bool)
     t = 0
     for m in range(transitions):
+        if before_step is not None:
+            before_step()
         a = env.action_space.sample()
-        obs2, r, terminated, truncated, info2 = env.step(a)
+        hidden[m] = env.process.value.astype(np.float32)  # info["hidden"]; also right after a switch
+        obs2, r, terminated, truncated, _ = env.step(a)
         out[m, :obs_dim] = np.asarray(obs, dtype=np.float32).reshape(-1)
         out[m, obs_dim : obs_dim + act_dim] = _action_vector(a, act_dim, discrete)
         out[m, obs_dim + act_dim] = float(r)
         out[m, obs_dim + act_dim + 1 :] = np.asarray(obs2, dtype=np.float32).reshape(-1)
-        hidden[m] = info["hidden"]
         starts[m] = t == 0
         t += 1
         cut = episode_steps is not None and t >= episode_steps
         if terminated or truncated or cut:
-            (obs, info), t = env.reset(), 0
+            (obs, _), t = env.reset(), 0
         else:
-            obs, info = obs2, info2
+            obs = obs2
     return out, hidden, starts
 
 
@@ -176,34 +180,6 @@ class TaskSwitcher:
         return np.stack([tau_ST[order == i] for i in range(len(self.tasks_NH))])
 
 
-def _random_stream(env: NonStationary, steps: int, seed: int, before_step: Callable[[], None],
-                   episode_steps: int | None) -> np.ndarray:
-    """Random-policy transitions with ``before_step()`` called before each step (the switcher)."""
-    obs_dim, act_dim, discrete = space_dims(env)
-    env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
-    out = np.empty((steps, 2 * obs_dim + act_dim + 1), dtype=np.float32)
-    t = 0
-    for m in range(steps):
-        before_step()
-        a = env.action_space.sample()
-        obs2, r, terminated, truncated, _ = env.step(a)
-        out[m] = transition_row(obs, a, r, obs2, act_dim, discrete)
-        t += 1
-        if terminated or truncated or (episode_steps is not None and t >= episode_steps):
-            (obs, _), t = env.reset(), 0
-        else:
-            obs = obs2
-    return out
-
-
-def transition_row(obs: Any, a: Any, r: float, obs2: Any, act_dim: int, discrete: bool) -> np.ndarray:
-    """``tau = concat(s, a, r, s')`` as float32 (a discrete action one-hot)."""
-    s_O = np.asarray(obs, dtype=np.float32).reshape(-1)
-    s2_O = np.asarray(obs2, dtype=np.float32).reshape(-1)
-    return np.concatenate([s_O, _action_vector(a, act_dim, discrete), np.array([r], dtype=np.float32), s2_O])
-
-
 def collect_task_data(
     env: EnvSource,
     n_tasks: int,
@@ -236,8 +212,9 @@ def collect_task_data(
     if switch_prob > 0:
         switcher = TaskSwitcher(ns, tasks_NH, transitions, switch_prob, int(seeds[0]))
         switcher.start()
-        stream = _random_stream(ns, n_tasks * transitions, int(seeds[0]), switcher.before_step, episode_steps)
-        tau_NMT = switcher.bucket(stream)
+        tau_ST, _, _ = random_transitions(ns, n_tasks * transitions, int(seeds[0]), episode_steps,
+                                          switcher.before_step)
+        tau_NMT = switcher.bucket(tau_ST)
         if on_task is not None:
             for i in range(n_tasks):
                 on_task(i)

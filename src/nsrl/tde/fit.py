@@ -453,21 +453,7 @@ def refit_tde(
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         rng = np.random.default_rng([int(seed), 0xF17, 0x2E])
-        with torch.no_grad():
-            x_NMT = model.normalizer(torch.from_numpy(data.tau_NMT))
-        keep = data.obs_dim + data.act_dim if cfg.gen_keeps_sa else 0
-        pairs = choose_pairs(data.n_tasks, cfg, rng) if cfg.cyclegan else []
-        t0 = time.perf_counter()
-        buffer = paired_transitions(x_NMT, pairs, keep, cfg, rng, losses, bars) if cfg.cyclegan \
-            else unpaired_transitions(x_NMT)
-        seconds["cyclegan"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        model.train()
-        with bars.phase("autoencoder", cfg.ae_steps) as advance:
-            train_autoencoder(model, buffer, cfg, rng, _LossLog(losses, "ae", cfg.log_every), advance)
-        model.eval()
-        seconds["autoencoder"] = time.perf_counter() - t0
-        model.v_noise_std = within_task_std(model, x_NMT)
+        pairs = _train_on_data(model, data, cfg, rng, bars, seconds, losses)
     final = {k: v[-1] for k, v in losses.items() if k.startswith("ae/") and v}
     return {
         "seed": int(seed), "env_steps": int(data.env_steps), "tasks": data.tasks_NH.tolist(),
@@ -510,15 +496,16 @@ def new_model(data: TaskData, cfg: TDEConfig) -> TDEModel:
     return model
 
 
-def _fit_on_data(
-    data: TaskData, cfg: TDEConfig, seed: int, rng: np.random.Generator, bars: PhaseProgress,
-    seconds: dict[str, float],
-) -> tuple[TDEModel, dict[str, Any]]:
-    model = new_model(data, cfg)
+def _train_on_data(
+    model: TDEModel, data: TaskData, cfg: TDEConfig, rng: np.random.Generator, bars: PhaseProgress,
+    seconds: dict[str, float], losses: dict[str, list[float]],
+) -> list[tuple[int, int]]:
+    """Algorithm 1 steps (1)-(3) on ``data`` with ``model``'s normaliser: pairs (or, without
+    CycleGAN, the real transitions), then the auto-encoder from its current weights; sets
+    ``model.v_noise_std``. Fills ``seconds`` and ``losses``; returns the task pairs."""
     with torch.no_grad():
         x_NMT = model.normalizer(torch.from_numpy(data.tau_NMT))
     keep = data.obs_dim + data.act_dim if cfg.gen_keeps_sa else 0
-    losses: dict[str, list[float]] = {}
     pairs = choose_pairs(data.n_tasks, cfg, rng) if cfg.cyclegan else []
 
     t0 = time.perf_counter()
@@ -535,6 +522,16 @@ def _fit_on_data(
     model.eval()
     seconds["autoencoder"] = time.perf_counter() - t0
     model.v_noise_std = within_task_std(model, x_NMT)
+    return pairs
+
+
+def _fit_on_data(
+    data: TaskData, cfg: TDEConfig, seed: int, rng: np.random.Generator, bars: PhaseProgress,
+    seconds: dict[str, float],
+) -> tuple[TDEModel, dict[str, Any]]:
+    model = new_model(data, cfg)
+    losses: dict[str, list[float]] = {}
+    pairs = _train_on_data(model, data, cfg, rng, bars, seconds, losses)
     report = {
         "seed": int(seed), "env_steps": int(data.env_steps), "hidden_names": list(data.hidden_names),
         "tasks": data.tasks_NH.tolist(), "pairs": [list(p) for p in pairs], "losses": losses,
