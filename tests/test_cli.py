@@ -150,3 +150,23 @@ def test_every_shipped_config_loads_validates_and_makes_its_env():
         env = env_factory(cfg)()
         env.reset(seed=0)
         env.close()
+
+
+def test_every_help_page_prints(capsys):
+    # argparse formats help strings with %: a stray "95%" once crashed `nsrl --help` itself.
+    import argparse
+
+    from nsrl.cli.main import build_parser
+
+    def pages(parser, prefix):
+        yield prefix
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, child in action.choices.items():
+                    yield from pages(child, [*prefix, name])
+
+    for argv in pages(build_parser(), []):
+        with pytest.raises(SystemExit) as e:
+            main([*argv, "--help"])
+        assert e.value.code == 0, argv
+        assert "usage:" in capsys.readouterr().out

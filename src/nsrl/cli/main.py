@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--workers", type=int, help="runs at a time (default: one per core)")
     sw.add_argument("--address", help="a Ray cluster's address (--backend ray)")
 
-    ag = sub.add_parser("aggregate", help="scores per group of runs with 95% intervals; a tidy CSV")
+    ag = sub.add_parser("aggregate", help="scores per group of runs with 95%% intervals; a tidy CSV")
     ag.add_argument("dir", type=Path, help="a folder holding run folders (at any depth)")
     ag.add_argument("--window", metavar="LO:HI", help="score steps in (LO, HI] (default: the last third)")
     ag.add_argument("--json", action="store_true", help="print JSON instead of a table")
