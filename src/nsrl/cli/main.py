@@ -88,6 +88,15 @@ def build_parser() -> argparse.ArgumentParser:
     ag.add_argument("--paired", metavar="A:B", help="per-seed differences of agent B over agent A")
     ag.add_argument("--csv", type=Path, help="the tidy CSV (default: DIR/aggregate.csv)")
 
+    rp = sub.add_parser("reproduce", help="the paper's figures 3, 4, 5, 7, 8: runs, PNG, CSV and claims")
+    rp.add_argument("figures", nargs="+", metavar="FIGURE", help="fig3, fig4, fig5, fig7, fig8 or all")
+    rp.add_argument("--budget", required=True, help="smoke (minutes), small (hours on 2 cores) or full")
+    rp.add_argument("--out", type=Path, required=True, help="the folder of the figures and their runs")
+    rp.add_argument("--backend", default="local", help="local (a process pool) or ray (Ray tasks)")
+    rp.add_argument("--workers", type=int, help="runs at a time (default: one per core)")
+    rp.add_argument("--address", help="a Ray cluster's address (--backend ray)")
+    rp.add_argument("--configs", type=Path, help="a folder of sweep files in place of configs/paper")
+
     pl = sub.add_parser("plot", help="learning curves of runs")
     pl.add_argument("runs", type=Path, nargs="+")
     pl.add_argument("--out", type=Path, required=True)
@@ -219,7 +228,7 @@ def cmd_sweep(a: argparse.Namespace) -> int:
     from nsrl.experiments.sweep import sweep
 
     result = sweep(a.file, a.out, backend=a.backend, workers=a.workers, address=a.address,
-                   echo=lambda line: print(line, flush=True))
+                   echo=lambda line: print(line, flush=True), live=sys.stdout.isatty())
     return 1 if result["failed"] else 0
 
 
@@ -243,6 +252,15 @@ def cmd_aggregate(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reproduce(a: argparse.Namespace) -> int:
+    from nsrl.experiments.reproduce import CONFIG_DIR, reproduce
+
+    result = reproduce(a.figures, a.budget, a.out, backend=a.backend, workers=a.workers, address=a.address,
+                       config_dir=a.configs or CONFIG_DIR, echo=lambda line: print(line, flush=True),
+                       live=sys.stdout.isatty())
+    return 1 if result["failed"] else 0
+
+
 def cmd_plot(a: argparse.Namespace) -> int:
     from nsrl.experiments.figures import plot_runs
 
@@ -258,7 +276,7 @@ def cmd_tde(a: argparse.Namespace) -> int:
 
 
 COMMANDS = {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs, "plot": cmd_plot, "tde": cmd_tde,
-            "aggregate": cmd_aggregate, "sweep": cmd_sweep}
+            "aggregate": cmd_aggregate, "sweep": cmd_sweep, "reproduce": cmd_reproduce}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

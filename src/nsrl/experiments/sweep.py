@@ -23,6 +23,7 @@ import re
 import socket
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -47,6 +48,11 @@ class SweepRun:
     values: dict[str, Any]
     config: RunConfig
     out: Path
+
+    @property
+    def config_file(self) -> Path:
+        """Where the sweep records this run's config (what a new run starts from)."""
+        return self.out.parent / "configs" / f"{self.name}.toml"
 
 
 def read_sweep(path: Path) -> tuple[dict[str, Any], dict[str, list[Any]]]:
@@ -143,16 +149,25 @@ def check_unchanged(run: SweepRun) -> None:
                          " a new --out (or remove that run folder)")
 
 
-def record(path: Path, out: Path, runs: list[SweepRun]) -> None:
+def record(path: Path, out: Path, runs: list[SweepRun], record_as: str = SWEEP_FILE) -> None:
+    """``out/record_as``: the resolved sweep; ``out/configs/NAME.toml``: each run's config."""
     base, grid = read_sweep(path)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"source": str(path), "base": base, "grid": grid,
            "runs": [{"name": r.name, **{k: v for k, v in r.values.items()}} for r in runs]}
-    (out / SWEEP_FILE).write_text(tomli_w.dumps(doc))
-    cfg_dir = out / "configs"
-    cfg_dir.mkdir(exist_ok=True)
+    (out / record_as).write_text(tomli_w.dumps(doc))
+    (out / "configs").mkdir(exist_ok=True)
     for r in runs:
-        (cfg_dir / f"{r.name}.toml").write_text(dump_config(r.config))
+        r.config_file.write_text(dump_config(r.config))
+
+
+def prepare(path: Path, out: Path, record_as: str = SWEEP_FILE) -> list[SweepRun]:
+    """The sweep's runs, checked against what ``out`` already holds, and recorded there."""
+    runs = expand(path, out)
+    for r in runs:
+        check_unchanged(r)
+    record(path, out, runs, record_as)
+    return runs
 
 
 def die_with_parent() -> None:
@@ -164,10 +179,10 @@ def die_with_parent() -> None:
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
-def train_once(run: SweepRun, cfg_file: Path) -> tuple[int, str]:
+def train_once(run: SweepRun) -> tuple[int, str]:
     """One ``nsrl train`` process for ``run`` (start or resume); ``(exit status, last error line)``."""
     if status(run) == "new":
-        cmd = ["train", "--config", str(cfg_file), "--out", str(run.out)]
+        cmd = ["train", "--config", str(run.config_file), "--out", str(run.out)]
     else:  # with the sweep's step target, which may have grown since the run started
         cmd = ["train", "--resume", str(run.out), "--steps", str(run.config.train.steps)]
     env = {**os.environ, "OMP_NUM_THREADS": str(run.config.train.threads or 1)}
@@ -177,67 +192,133 @@ def train_once(run: SweepRun, cfg_file: Path) -> tuple[int, str]:
     return proc.returncode, lines[-1] if lines else ""
 
 
-def sweep(path: Path, out: Path, backend: str = "local", workers: int | None = None,
-          address: str | None = None, echo: Any = print) -> dict[str, Any]:
-    """Run (or go on with) the sweep in ``path`` under ``out``; returns what happened to each run."""
+def check_backend(backend: str, workers: int | None, address: str | None) -> None:
     if backend not in ("local", "ray"):
         raise UsageError(f"--backend must be local or ray, got {backend!r}")
     if address is not None and backend != "ray":
         raise UsageError("--address is for --backend ray")
     if workers is not None and workers < 1:
         raise UsageError(f"--workers must be at least 1, got {workers}")
-    runs = expand(path, out)
-    for r in runs:
-        check_unchanged(r)
     if backend == "ray":
-        ray = import_ray()
-    record(path, out, runs)
+        import_ray()  # a missing Ray is an error before anything is written
+
+
+def sweep(path: Path, out: Path, backend: str = "local", workers: int | None = None,
+          address: str | None = None, echo: Any = print, live: bool = False) -> dict[str, Any]:
+    """Run (or go on with) the sweep in ``path`` under ``out``; returns what happened to each run."""
+    check_backend(backend, workers, address)
+    runs = prepare(path, out)
+    return execute(runs, backend, workers, address, echo, live) | {"out": str(out)}
+
+
+def execute(runs: list[SweepRun], backend: str = "local", workers: int | None = None,
+            address: str | None = None, echo: Any = print, live: bool = False) -> dict[str, Any]:
+    """Train every run of ``runs`` not yet done (they are prepared and recorded); ``live``: a rich
+    progress display (on a terminal) instead of a line per finished run."""
     todo = [r for r in runs if status(r) != "done"]
-    done = len(runs) - len(todo)
     results: dict[str, str] = {r.name: "done" for r in runs if r not in todo}
-    progress = Progress(len(runs), done, len(todo), echo)
-    if backend == "local":
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-        k = workers or cores
-        echo(f"sweep: {len(runs)} runs, {done} already done, {len(todo)} to run, {k} at a time")
-        with ThreadPoolExecutor(max_workers=k) as pool:
-            futures = [pool.submit(attempt, r, out) for r in todo]
-            for fut in as_completed(futures):
-                run, rc, err = fut.result()
-                results[run.name] = progress.finished(run.name, rc, err, running=min(k, progress.left))
-    else:
-        results.update(run_on_ray(ray, todo, out, workers, address, progress))
-    return {"out": str(out), "runs": results, "failed": progress.failed}
+    with Progress(len(runs), len(runs) - len(todo), len(todo), echo, live) as progress:
+        if backend == "local":
+            cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+            k = workers or cores
+            progress.line(f"sweep: {len(runs)} runs, {progress.done} already done, {len(todo)} to run,"
+                          f" {k} at a time")
+            with ThreadPoolExecutor(max_workers=k) as pool:
+                futures = [pool.submit(attempt, r, progress) for r in todo]
+                for fut in as_completed(futures):
+                    run, rc, err = fut.result()
+                    results[run.name] = progress.finished(run.name, rc, err)
+        else:
+            results.update(run_on_ray(import_ray(), todo, workers, address, progress))
+    return {"runs": results, "failed": progress.failed}
 
 
-def attempt(run: SweepRun, out: Path) -> tuple[SweepRun, int, str]:
+def attempt(run: SweepRun, progress: Progress | None = None) -> tuple[SweepRun, int, str]:
     """The run, and once more if it fails (a crash or a kill resumes from its checkpoint)."""
-    rc, err = train_once(run, out / "configs" / f"{run.name}.toml")
+    if progress is not None:
+        progress.started(run.name)
+    rc, err = train_once(run)
     if rc != 0:
-        rc, err = train_once(run, out / "configs" / f"{run.name}.toml")
+        rc, err = train_once(run)
     return run, rc, err
 
 
 class Progress:
-    """Runs done / running / failed / left and an ETA, one line per finished run."""
+    """Runs done / running / failed / left and an ETA: a line per finished run, or (``live``) a
+    rich display that is redrawn in place, with failures printed above it."""
 
-    def __init__(self, total: int, done: int, todo: int, echo: Any) -> None:
+    def __init__(self, total: int, done: int, todo: int, echo: Any, live: bool = False) -> None:
         self.total, self.done, self.todo, self.echo = total, done, todo, echo
         self.count, self.failed, self.t0 = 0, 0, time.time()
+        self.running: set[str] = set()
+        self.ray_running: int | None = None  # Ray says how many tasks run, not which
+        self.lock = threading.Lock()
+        self.live: Any = None
+        if live:
+            from rich.live import Live
+
+            self.live = Live(self.render(), refresh_per_second=1, transient=False)
+
+    def __enter__(self) -> Progress:
+        if self.live is not None:
+            self.live.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.live is not None:
+            self.live.update(self.render())
+            self.live.stop()
 
     @property
     def left(self) -> int:
         return self.todo - self.count
 
-    def finished(self, name: str, rc: int, err: str, running: int) -> str:
-        self.count += 1
+    def line(self, text: str) -> None:
+        if self.live is not None:
+            self.live.console.print(text)
+        else:
+            self.echo(text)
+
+    def started(self, name: str) -> None:
+        with self.lock:
+            self.running.add(name)
+        if self.live is not None:
+            self.live.update(self.render())
+
+    def eta_min(self) -> float | None:
+        if not self.count:
+            return None
+        return (time.time() - self.t0) / self.count * self.left / 60  # at the rate runs finished so far
+
+    def summary(self) -> str:
+        eta = self.eta_min()
+        running = len(self.running) if self.ray_running is None else self.ray_running
+        waiting = max(self.left - running, 0)
+        return (f"{self.done + self.count - self.failed}/{self.total} done, {running} running,"
+                f" {self.failed} failed, {waiting} left, ETA {'-' if eta is None else f'{eta:.0f} min'}")
+
+    def render(self) -> Any:
+        from rich.text import Text
+
+        elapsed = (time.time() - self.t0) / 60
+        text = Text(f"sweep: {self.summary()}, {elapsed:.0f} min so far", style="bold")
+        for name in sorted(self.running):
+            text.append(f"\n  running {name}", style="dim")
+        return text
+
+    def finished(self, name: str, rc: int, err: str, running: int | None = None) -> str:
+        with self.lock:
+            self.count += 1
+            self.running.discard(name)
+            if running is not None:
+                self.ray_running = min(running, self.left)
         if rc != 0:
             self.failed += 1
-            self.echo(f"sweep: {name} failed twice: {err}")
-        running = min(running, self.left)
-        eta = (time.time() - self.t0) / self.count * self.left  # at the rate runs have finished so far
-        self.echo(f"sweep: {self.done + self.count - self.failed}/{self.total} done, {running} running,"
-                  f" {self.failed} failed, {self.left - running} left, ETA {eta / 60:.0f} min")
+            self.line(f"sweep: {name} failed twice: {err}")
+        if self.live is not None:
+            self.live.update(self.render())
+        else:
+            self.echo(f"sweep: {self.summary()}")
         return "done" if rc == 0 else f"failed: {err}"
 
 
@@ -265,7 +346,7 @@ class RunFailed(RuntimeError):
     """A run's ``nsrl train`` exited with an error (Ray retries the task once on it)."""
 
 
-def run_on_ray(ray: Any, todo: list[SweepRun], out: Path, workers: int | None, address: str | None,
+def run_on_ray(ray: Any, todo: list[SweepRun], workers: int | None, address: str | None,
                progress: Progress) -> dict[str, str]:
     """Each run a Ray task of ``train.threads`` CPUs (default 1); Ray schedules them, retries a
     failed one once, and connects to the cluster at ``address`` (a local instance by default).
@@ -279,20 +360,21 @@ def run_on_ray(ray: Any, todo: list[SweepRun], out: Path, workers: int | None, a
         except (ConnectionError, ValueError, RuntimeError) as e:
             raise UsageError(f"cannot connect to Ray at {address!r}: {str(e).splitlines()[0]}") from None
 
-    def one(run: SweepRun, cfg_file: Path) -> tuple[str, int, str]:
-        rc, err = train_once(run, cfg_file)
+    def one(run: SweepRun) -> tuple[str, int, str]:
+        rc, err = train_once(run)
         if rc != 0:
             raise RunFailed(err)
         return run.name, rc, err
 
     remote = ray.remote(max_retries=1, retry_exceptions=[RunFailed])(one)
     pending = {
-        remote.options(num_cpus=r.config.train.threads or 1).remote(r, out / "configs" / f"{r.name}.toml"): r
+        remote.options(num_cpus=r.config.train.threads or 1).remote(r): r
         for r in todo
     }
     cpus = int(ray.cluster_resources().get("CPU", 1))
-    progress.echo(f"sweep: {progress.total} runs, {progress.done} already done, {len(todo)} to run on Ray"
+    progress.line(f"sweep: {progress.total} runs, {progress.done} already done, {len(todo)} to run on Ray"
                   f" ({cpus} CPUs)")
+    progress.ray_running = min(cpus, len(todo))
     results = {}
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1)
