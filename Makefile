@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-all bench lint clean
+.PHONY: install demo test test-all smoke bench lint clean
 
 install: $(STAMP)
 
@@ -21,6 +21,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+smoke: $(STAMP)
+	$(BIN)/nsrl reproduce fig5 --budget smoke --out runs/smoke --workers 2
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

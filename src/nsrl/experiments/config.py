@@ -241,9 +241,13 @@ def load_config(path: str | Path) -> RunConfig:
     return from_dict(RunConfig, data)
 
 
-def dump_config(cfg: RunConfig) -> str:
-    """The TOML of ``cfg``: agent, env, train and the sections its agent reads (the others are
-    defaults it never looks at; loading the file gives them back)."""
-    data = to_dict(cfg)
+def read_settings(cfg: RunConfig) -> dict[str, Any]:
+    """``to_dict(cfg)`` of agent, env, train and the sections its agent reads: the settings that
+    decide a run (the other sections are never looked at)."""
     keep = {"agent", "env", "train", *cfg.agent_sections()}
-    return tomli_w.dumps({k: v for k, v in data.items() if k in keep})
+    return {k: v for k, v in to_dict(cfg).items() if k in keep}
+
+
+def dump_config(cfg: RunConfig) -> str:
+    """The TOML of ``read_settings(cfg)`` (loading the file gives the other sections' defaults back)."""
+    return tomli_w.dumps(read_settings(cfg))

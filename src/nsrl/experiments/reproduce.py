@@ -42,7 +42,7 @@ import numpy as np
 
 from nsrl.errors import UsageError
 from nsrl.experiments.aggregate import BOOTSTRAP_REPS, finished, iqm, read_rows, run_score
-from nsrl.experiments.config import to_dict
+from nsrl.experiments.config import read_settings
 from nsrl.experiments.figures import binned_curve
 from nsrl.experiments.sweep import (
     SweepRun,
@@ -203,7 +203,7 @@ def plan(figs: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR
                 raise UsageError(f"{fig} has no {budget} sweep file for its {panel} panel ({path})")
             runs = expand(path, out / "runs" / panel)
             for r in runs:
-                settings = to_dict(r.config)
+                settings = read_settings(r.config)
                 if r.out in seen and seen[r.out][1] != settings:
                     raise UsageError(f"{seen[r.out][0]} and {path.name} give the run {r.out.name} other"
                                      " settings; the paper's sweep files must agree where they share runs")

@@ -36,7 +36,7 @@ import tomli_w
 from nsrl.agents import AGENTS
 from nsrl.errors import UsageError
 from nsrl.experiments.checkpoint import list_checkpoints
-from nsrl.experiments.config import RunConfig, dump_config, from_dict, load_config, to_dict
+from nsrl.experiments.config import RunConfig, dump_config, from_dict, load_config, read_settings, to_dict
 from nsrl.experiments.runner import validate
 
 SWEEP_FILE = "sweep.toml"
@@ -141,8 +141,7 @@ def check_unchanged(run: SweepRun) -> None:
     if not (run.out / "config.toml").is_file():
         return
     saved = load_config(run.out / "config.toml")
-    ours = to_dict(run.config)
-    theirs = to_dict(saved)
+    ours, theirs = read_settings(run.config), read_settings(saved)
     ours["train"]["steps"] = theirs["train"]["steps"] = 0
     if ours != theirs or run.config.train.steps < saved.train.steps:
         raise UsageError(f"{run.out} holds a run with other settings than this sweep gives it; sweep into"

@@ -1,0 +1,169 @@
+"""``nsrl reproduce``: the paper's sweep files agree, claims are computed right, figures are written
+from finished runs, and bad input is one line and exit 2. No training here (the CI smoke run of a
+figure is in ``.ci/run``); runs are written as a finished run leaves them."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from nsrl.cli import main
+from nsrl.experiments.config import dump_config
+from nsrl.experiments.reproduce import (
+    BUDGETS,
+    CONFIG_DIR,
+    FIGURES,
+    Claim,
+    RunScore,
+    claim_value,
+    drop,
+    gain,
+    pick,
+    plan,
+    reproduce,
+    verdict,
+)
+from nsrl.experiments.sweep import Progress
+
+
+@pytest.mark.parametrize("budget", BUDGETS)
+def test_the_paper_sweep_files_expand_agree_where_shared_and_run_every_claimed_group(budget, tmp_path):
+    layout = plan(list(FIGURES), budget, tmp_path)  # raises if two figures give a shared run other settings
+    for fig, panels in layout.items():
+        runs = [r for rs in panels.values() for r in rs]
+        keys = [{"panel": p, "agent": r.config.agent, "dynamics": str(r.config.env.dynamics),
+                 "uncertainty": str(r.config.env.uncertainty)} for p, rs in panels.items() for r in rs]
+        for claim in FIGURES[fig].claims:
+            for c in claim.contrasts:
+                for selector in (c.ref, c.new):
+                    assert any(all(k[a] == b for a, b in selector) for k in keys), (fig, budget, selector)
+        assert len({r.config.train.seed for r in runs}) >= 2  # an interval needs two seeds
+    shared = plan(["fig4", "fig5"], budget, tmp_path)
+    fig4 = {r.out for r in shared["fig4"]["nav2d"]}
+    assert {r.out for r in shared["fig5"]["nav2d"] if r.config.agent == "tde-ogd"} <= fig4
+
+
+def score(agent, value, seed, **keys):
+    return RunScore(run=None, keys={"panel": "p", "agent": agent, "dynamics": "high", "uncertainty": "high",
+                                    **keys}, seed=seed, scored=True, train=value, eval=math.nan)
+
+
+def test_gain_and_drop_are_the_papers_percentages_with_intervals_that_hold_the_point():
+    scores = [score("b", v, s) for s, v in enumerate([2.0, 4.0, 3.0])]
+    scores += [score("a", v, s) for s, v in enumerate([1.0, 1.5, 0.5])]
+    v = claim_value(gain("b over a", 46.4, "b", "a", [{"panel": "p"}]), scores)
+    assert v["pct"] == pytest.approx(200.0) and v["diff"] == pytest.approx(2.0)
+    assert v["pct_ci"][0] <= 200.0 <= v["pct_ci"][1] and v["diff_ci"][0] > 0 and v["min_seeds"] == 3
+    assert verdict(gain("b over a", 46.4, "b", "a", [{}]), v) == "larger than the paper's"
+    # A drop from low to high uncertainty, averaged over two dynamics cells: (10% + 50%) / 2.
+    grid = [score("x", 10.0, s, dynamics=d, uncertainty="low") for d in ("low", "high") for s in (0, 1)]
+    grid += [score("x", h, s, dynamics=d, uncertainty="high")
+             for d, h in (("low", 9.0), ("high", 5.0)) for s in (0, 1)]
+    cells = [{"dynamics": "low"}, {"dynamics": "high"}]
+    claim = drop("x drop", 17.3, "x", "uncertainty", "low", "high", cells)
+    v = claim_value(claim, grid)
+    assert v["pct"] == pytest.approx(30.0) and v["diff"] == pytest.approx(3.0)
+    assert v["pct_ci"] == pytest.approx([30.0, 30.0])  # no spread over seeds, no width
+    assert verdict(claim, v) == "larger than the paper's"
+    missing = claim_value(gain("c over a", 1.0, "c", "a", [{}]), scores)
+    assert "agent=c" in missing["missing"][0] and verdict(claim, missing).startswith("not measured")
+
+
+def test_verdicts_say_inconclusive_where_the_interval_holds_0_and_the_paper():
+    c = Claim("t", 10.0, "+10%", 1, ())
+    assert verdict(c, {"pct_ci": [-50.0, 40.0]}).startswith("inconclusive")
+    assert verdict(c, {"pct_ci": [5.0, 40.0]}).startswith("consistent")
+    assert verdict(c, {"pct_ci": [-40.0, -20.0]}) == "smaller than the paper's, and of the opposite sign"
+    none = Claim("t", 0.0, "no significant drop", -1, ())
+    assert verdict(none, {"pct_ci": [-5.0, 5.0]}).startswith("consistent")
+    assert verdict(none, {"pct_ci": [5.0, 9.0]}).startswith("a significant drop")
+    assert verdict(c, {"pct_ci": [math.nan, math.nan]}) == "one seed: no interval"
+
+
+def fake_finished_runs(runs, value):
+    """Each run folder as a finished run leaves it: config, metrics, final checkpoint."""
+    for r in runs:
+        r.out.mkdir(parents=True)
+        (r.out / "config.toml").write_text(dump_config(r.config))
+        steps = r.config.train.steps
+        with open(r.out / "metrics.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["step", "episode", "return", "length", "phase", "wall_time"])
+            for k, step in enumerate(range(steps // 4, steps + 1, steps // 4)):
+                w.writerow([step, k, value(r), steps // 4, "train", 1.0 * step])
+        (r.out / "checkpoints").mkdir()
+        (r.out / "checkpoints" / f"step_{steps:010d}.pt").write_bytes(b"")
+
+
+def test_reproduce_writes_figures_from_finished_runs_without_training_them_again(tmp_path):
+    out = tmp_path / "rep"
+    layout = plan(["fig4", "fig7"], "smoke", out)
+    every = {r.out: r for panels in layout.values() for rs in panels.values() for r in rs}
+    level = {"tde-ogd": 3.0, "lilac": 2.0, "oracle": 4.0}
+    fake_finished_runs(every.values(), lambda r: level.get(r.config.agent, 1.0) + 0.1 * r.config.train.seed)
+    echoed = []
+    result = reproduce(["fig4", "fig7"], "smoke", out, workers=1, echo=echoed.append)
+    assert result["failed"] == 0 and set(result["runs"].values()) == {"done"}
+    assert any("0 to run" in line for line in echoed)
+    for fig in ("fig4", "fig7"):
+        assert (out / f"{fig}.png").stat().st_size > 5000
+        md = (out / f"{fig}.md").read_text()
+        assert "| claim | paper | ours |" in md and "nsrl reproduce fig4 fig7 --budget smoke" in md
+    fig7 = (out / "fig7.md").read_text()
+    # tde-ogd 3.05 vs lilac 2.05 (mean over seeds 0, 1): +48.8%, the paper's +67.4%.
+    assert "| `tde-ogd` over `lilac` | +67.4% | +48.8% |" in fig7
+    # oracle 4.05 - sac 1.05; the groups are resampled independently, so the seeds spread it.
+    assert "| drone | high | high | +3.00 [2.90, 3.10] | +285.7% | yes |" in fig7
+    rows = list(csv.DictReader((out / "fig4.csv").read_text().splitlines()))
+    assert len(rows) == 2 * 3 * 4 and {r["n"] for r in rows} == {"2"}
+    assert {r["agent"] for r in rows} == {"tde-ogd", "lilac", "sac", "oracle"}
+    curves = list(csv.DictReader((out / "fig7.csv").read_text().splitlines()))
+    assert {r["agent"] for r in curves} == {"tde-ogd", "lilac", "slac", "lstm-sac", "sac", "oracle"}
+    # fig4 and fig5 share the tde-ogd runs: fig5 needs only te-ogd and tde.
+    shared = plan(["fig5"], "smoke", out)["fig5"]["nav2d"]
+    assert sum((r.out / "metrics.csv").is_file() for r in shared) == 6
+
+
+def test_pick_ignores_unscored_runs():
+    s = [score("a", 1.0, 0), score("a", 5.0, 1)]
+    s[1].scored = False
+    assert pick(s, (("agent", "a"),)).tolist() == [1.0]
+    assert np.isnan(claim_value(gain("a", 1.0, "a", "a", [{}]), s[:1])["pct_ci"][0])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["fig9", "--budget", "smoke"], "unknown figure 'fig9'"),
+    (["fig5", "--budget", "huge"], "--budget must be one of smoke, small, full"),
+    (["fig5", "--budget", "smoke", "--workers", "0"], "--workers must be at least 1"),
+    (["fig5", "--budget", "smoke", "--configs", "/nonexistent"], "the paper's sweep files are not at"),
+])
+def test_bad_reproduce_input_is_one_line_and_exit_2_and_writes_nothing(tmp_path, capsys, argv, message):
+    out = tmp_path / "rep"
+    assert main(["reproduce", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+def test_a_missing_panel_file_is_named(tmp_path, capsys):
+    (tmp_path / "smoke").mkdir()
+    assert main(["reproduce", "fig5", "--budget", "smoke", "--out", str(tmp_path / "o"),
+                 "--configs", str(tmp_path)]) == 2
+    assert "fig5 has no smoke sweep file for its nav2d panel" in capsys.readouterr().err
+    assert CONFIG_DIR.is_dir()
+
+
+def test_progress_counts_runs_and_draws_a_live_display():
+    lines = []
+    p = Progress(total=5, done=1, todo=4, echo=lines.append)
+    p.started("a")
+    p.started("b")
+    p.finished("a", 0, "")
+    assert lines[-1].startswith("sweep: 2/5 done, 1 running, 0 failed, 2 left, ETA")
+    p.finished("b", 1, "boom")
+    assert "b failed twice: boom" in lines[-2] and "1 failed" in lines[-1]
+    with Progress(total=2, done=0, todo=2, echo=lines.append, live=True) as live:
+        live.started("run-x")
+        text = live.render().plain
+        assert "0/2 done, 1 running" in text and "running run-x" in text
