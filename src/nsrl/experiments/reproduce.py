@@ -147,13 +147,13 @@ FIGURES: dict[str, Figure] = {
     "fig7": Figure(
         "fig7", "Performance in Airsim-based drone flying environments", "curves", ("drone",),
         (gain("`tde-ogd` over `lilac`", 67.4, "tde-ogd", "lilac", [{"panel": "drone"}]),),
-        ("DroneWind stands in for AirSim (docs/envs/drone_wind.md), at high dynamics and high"
+        ("DroneWind stands in for AirSim (docs/envs/drone.md), at high dynamics and high"
          " uncertainty (`configs/drone_wind.toml`).",
          "`lstm-sac` is not in the paper: the generic recurrent baseline a reviewer asks for.")),
     "fig8": Figure(
         "fig8", "Various condition tests in Airsim-based drone flying environments", "bars", ("drone",),
         _grid_claims("drone", {"tde-ogd": 8.6, "lilac": 12.28}),
-        ("DroneWind stands in for AirSim (docs/envs/drone_wind.md).",)),
+        ("DroneWind stands in for AirSim (docs/envs/drone.md).",)),
 }
 
 
