@@ -1,5 +1,8 @@
 """Summarise run folders as a markdown table and copy their metrics into a results folder.
 
+Superseded by ``nsrl aggregate`` (groups, IQM, bootstrap intervals, ``--paired``, a tidy CSV); kept
+because the commands recorded beside the earlier results in ``results/`` call it.
+
     python scripts/summarize_runs.py runs/nav2d_hu/*-s* --copy-to results/nav2d_sac_vs_oracle
 
 Per agent: seeds, mean train-episode return over the last 1/3 of the steps (mean +- standard error

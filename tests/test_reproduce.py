@@ -167,3 +167,11 @@ def test_progress_counts_runs_and_draws_a_live_display():
         live.started("run-x")
         text = live.render().plain
         assert "0/2 done, 1 running" in text and "running run-x" in text
+
+
+@pytest.mark.parametrize("path", sorted((CONFIG_DIR.parent / "sweeps").glob("*.toml")), ids=lambda p: p.stem)
+def test_the_shipped_sweep_files_of_the_results_expand(path, tmp_path):
+    from nsrl.experiments.sweep import expand
+
+    runs = expand(path, tmp_path)
+    assert {"sac", "oracle"} <= {r.config.agent for r in runs} and len({r.config.train.seed for r in runs}) == 3
