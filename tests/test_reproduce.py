@@ -174,4 +174,5 @@ def test_the_shipped_sweep_files_of_the_results_expand(path, tmp_path):
     from nsrl.experiments.sweep import expand
 
     runs = expand(path, tmp_path)
-    assert {"sac", "oracle"} <= {r.config.agent for r in runs} and len({r.config.train.seed for r in runs}) == 3
+    assert {"sac", "oracle"} <= {r.config.agent for r in runs}
+    assert len({r.config.train.seed for r in runs}) == 3
