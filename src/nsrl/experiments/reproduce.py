@@ -51,6 +51,7 @@ from nsrl.experiments.sweep import (
     execute,
     expand,
     record,
+    status,
 )
 
 BUDGETS = ("smoke", "small", "full")
@@ -203,6 +204,7 @@ def plan(figs: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR
                 raise UsageError(f"{fig} has no {budget} sweep file for its {panel} panel ({path})")
             runs = expand(path, out / "runs" / panel)
             for r in runs:
+                r.label = f"{panel}/{r.name}"
                 settings = read_settings(r.config)
                 if r.out in seen and seen[r.out][1] != settings:
                     raise UsageError(f"{seen[r.out][0]} and {path.name} give the run {r.out.name} other"
@@ -230,12 +232,21 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
             path = sweep_file(config_dir, budget, fig, panel)
             record(path, out / "runs" / panel, runs, f"{fig}.sweep.toml")
     t0 = time.time()
-    ran = execute(list(unique.values()), backend, workers, address, echo, live)
     command = shlex.join(["nsrl", "reproduce", *names, "--budget", budget, "--out", str(out)])
-    written = {}
-    for fig, panels in layout.items():
-        written[fig] = write_figure(FIGURES[fig], budget, panels, out, command, time.time() - t0)
-        echo(f"reproduce: wrote {written[fig]['md']}")
+    written: dict[str, dict[str, str]] = {}
+    ended: set[Path] = {r.out for r in unique.values() if status(r) == "done"}
+
+    def write_ready(run: SweepRun | None = None) -> None:
+        """Each figure as soon as all its runs have ended (a long ``all`` shows figures early)."""
+        if run is not None:
+            ended.add(run.out)
+        for fig, panels in layout.items():
+            if fig not in written and all(r.out in ended for rs in panels.values() for r in rs):
+                written[fig] = write_figure(FIGURES[fig], budget, panels, out, command, time.time() - t0)
+                echo(f"reproduce: wrote {written[fig]['md']}")
+
+    write_ready()
+    ran = execute(list(unique.values()), backend, workers, address, echo, live, after=write_ready)
     return {"figures": written, "failed": ran["failed"], "runs": ran["runs"]}
 
 

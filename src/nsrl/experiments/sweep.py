@@ -26,6 +26,7 @@ import sys
 import threading
 import time
 import tomllib
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,6 +49,10 @@ class SweepRun:
     values: dict[str, Any]
     config: RunConfig
     out: Path
+    label: str = ""  # how progress and results name it (default: its name)
+
+    def __post_init__(self) -> None:
+        self.label = self.label or self.name
 
     @property
     def config_file(self) -> Path:
@@ -211,11 +216,13 @@ def sweep(path: Path, out: Path, backend: str = "local", workers: int | None = N
 
 
 def execute(runs: list[SweepRun], backend: str = "local", workers: int | None = None,
-            address: str | None = None, echo: Any = print, live: bool = False) -> dict[str, Any]:
+            address: str | None = None, echo: Any = print, live: bool = False,
+            after: Callable[[SweepRun], None] | None = None) -> dict[str, Any]:
     """Train every run of ``runs`` not yet done (they are prepared and recorded); ``live``: a rich
-    progress display (on a terminal) instead of a line per finished run."""
+    progress display (on a terminal) instead of a line per finished run; ``after(run)`` is called
+    (in this thread) as each run ends, done or failed."""
     todo = [r for r in runs if status(r) != "done"]
-    results: dict[str, str] = {r.name: "done" for r in runs if r not in todo}
+    results: dict[str, str] = {r.label: "done" for r in runs if r not in todo}
     with Progress(len(runs), len(runs) - len(todo), len(todo), echo, live) as progress:
         if backend == "local":
             cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
@@ -226,16 +233,18 @@ def execute(runs: list[SweepRun], backend: str = "local", workers: int | None = 
                 futures = [pool.submit(attempt, r, progress) for r in todo]
                 for fut in as_completed(futures):
                     run, rc, err = fut.result()
-                    results[run.name] = progress.finished(run.name, rc, err)
+                    results[run.label] = progress.finished(run.label, rc, err)
+                    if after is not None:
+                        after(run)
         else:
-            results.update(run_on_ray(import_ray(), todo, workers, address, progress))
+            results.update(run_on_ray(import_ray(), todo, workers, address, progress, after))
     return {"runs": results, "failed": progress.failed}
 
 
 def attempt(run: SweepRun, progress: Progress | None = None) -> tuple[SweepRun, int, str]:
     """The run, and once more if it fails (a crash or a kill resumes from its checkpoint)."""
     if progress is not None:
-        progress.started(run.name)
+        progress.started(run.label)
     rc, err = train_once(run)
     if rc != 0:
         rc, err = train_once(run)
@@ -346,7 +355,7 @@ class RunFailed(RuntimeError):
 
 
 def run_on_ray(ray: Any, todo: list[SweepRun], workers: int | None, address: str | None,
-               progress: Progress) -> dict[str, str]:
+               progress: Progress, after: Callable[[SweepRun], None] | None = None) -> dict[str, str]:
     """Each run a Ray task of ``train.threads`` CPUs (default 1); Ray schedules them, retries a
     failed one once, and connects to the cluster at ``address`` (a local instance by default).
     On a cluster every node needs nsrl installed and ``DIR`` on a shared file system."""
@@ -383,5 +392,7 @@ def run_on_ray(ray: Any, todo: list[SweepRun], workers: int | None, address: str
         except Exception as e:  # the task failed twice: the last error line of its run
             cause = getattr(e, "cause", e)
             rc, err = 1, str(cause).strip().splitlines()[-1] if str(cause).strip() else type(e).__name__
-        results[run.name] = progress.finished(run.name, rc, err, running=min(cpus, len(pending)))
+        results[run.label] = progress.finished(run.label, rc, err, running=min(cpus, len(pending)))
+        if after is not None:
+            after(run)
     return results
