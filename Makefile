@@ -23,7 +23,9 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 smoke: $(STAMP)
+	rm -rf runs/smoke
 	$(BIN)/nsrl reproduce fig5 --budget smoke --out runs/smoke --workers 2
+	test -s runs/smoke/fig5.png && test -s runs/smoke/fig5.csv && grep -q "paper's claims" runs/smoke/fig5.md
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -4,11 +4,14 @@ figure is in ``.ci/run``); runs are written as a finished run leaves them."""
 
 import csv
 import math
+import re
+import time
 
 import numpy as np
 import pytest
 
 from nsrl.cli import main
+from nsrl.errors import UsageError
 from nsrl.experiments.config import dump_config
 from nsrl.experiments.reproduce import (
     BUDGETS,
@@ -39,9 +42,14 @@ def test_the_paper_sweep_files_expand_agree_where_shared_and_run_every_claimed_g
                 for selector in (c.ref, c.new):
                     assert any(all(k[a] == b for a, b in selector) for k in keys), (fig, budget, selector)
         assert len({r.config.train.seed for r in runs}) >= 2  # an interval needs two seeds
-    shared = plan(["fig4", "fig5"], budget, tmp_path)
-    fig4 = {r.out for r in shared["fig4"]["nav2d"]}
-    assert {r.out for r in shared["fig5"]["nav2d"] if r.config.agent == "tde-ogd"} <= fig4
+    def outs(fig, panel, agents=None):
+        return {r.out for r in layout[fig][panel] if agents is None or r.config.agent in agents}
+
+    # Shared runs: Fig. 5's tde-ogd are Fig. 4's; Fig. 3's and 7's agents that Fig. 4 and 8 also run.
+    assert outs("fig5", "nav2d", {"tde-ogd"}) <= outs("fig4", "nav2d")
+    for curves, bars, panel in (("fig3", "fig4", "nav2d"), ("fig7", "fig8", "drone")):
+        both = {r.config.agent for r in layout[bars][panel]}
+        assert outs(curves, panel, both) and outs(curves, panel, both) <= outs(bars, panel)
 
 
 def score(agent, value, seed, **keys):
@@ -76,7 +84,6 @@ def test_verdicts_say_inconclusive_where_the_interval_holds_0_and_the_paper():
     assert verdict(c, {"pct_ci": [5.0, 40.0]}).startswith("consistent")
     assert verdict(c, {"pct_ci": [-40.0, -20.0]}) == "smaller than the paper's, and of the opposite sign"
     none = Claim("t", 0.0, "no significant drop", -1, ())
-    assert verdict(none, {"pct_ci": [-5.0, 5.0]}).startswith("consistent")
     assert verdict(none, {"pct_ci": [5.0, 9.0]}).startswith("a significant drop")
     assert verdict(c, {"pct_ci": [math.nan, math.nan]}) == "one seed: no interval"
 
@@ -151,7 +158,6 @@ def test_a_missing_panel_file_is_named(tmp_path, capsys):
     assert main(["reproduce", "fig5", "--budget", "smoke", "--out", str(tmp_path / "o"),
                  "--configs", str(tmp_path)]) == 2
     assert "fig5 has no smoke sweep file for its nav2d panel" in capsys.readouterr().err
-    assert CONFIG_DIR.is_dir()
 
 
 def test_progress_counts_runs_and_draws_a_live_display():
@@ -169,10 +175,75 @@ def test_progress_counts_runs_and_draws_a_live_display():
         assert "0/2 done, 1 running" in text and "running run-x" in text
 
 
-@pytest.mark.parametrize("path", sorted((CONFIG_DIR.parent / "sweeps").glob("*.toml")), ids=lambda p: p.stem)
+SHIPPED = sorted((CONFIG_DIR.parent / "sweeps").glob("*.toml"))
+
+
+def test_the_results_sweep_files_are_there():
+    assert len(SHIPPED) >= 5
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
 def test_the_shipped_sweep_files_of_the_results_expand(path, tmp_path):
     from nsrl.experiments.sweep import expand
 
     runs = expand(path, tmp_path)
     assert {"sac", "oracle"} <= {r.config.agent for r in runs}
     assert len({r.config.train.seed for r in runs}) == 3
+
+
+def test_verdicts_where_the_base_holds_0_and_for_no_significant_degradation():
+    near = [score("a", v, k) for k, v in enumerate([-0.4, 0.1, 0.5])] + [score("b", v, k) for k, v in
+                                                                        enumerate([1.0, 1.1, 1.2])]
+    claim = gain("b over a", 46.4, "b", "a", [{}])
+    v = claim_value(claim, near)
+    assert v["base_near_zero"] and math.isnan(v["pct"]) and v["diff"] == pytest.approx(1.033333)
+    assert verdict(claim, v) == ("no percentage: the base's interval holds 0; the absolute difference is"
+                                 " above 0")
+    none = Claim("t", 0.0, "no significant drop", -1, ())
+    assert verdict(none, {"pct_ci": [-5.0, 5.0], "min_seeds": 3}) == "no drop detected (n=3 seeds)"
+    assert verdict(none, {"pct_ci": [-9.0, -5.0]}) == "a gain (no degradation)"
+    assert verdict(Claim("t", None, "-", 1, ()), {"pct_ci": [1.0, 2.0]}) == "above 0"
+
+
+def test_figures_are_written_as_their_runs_end_and_a_failed_run_is_listed(tmp_path, monkeypatch):
+    from nsrl.experiments import sweep
+
+    out = tmp_path / "rep"
+    fig7 = {r.out for r in plan(["fig7"], "smoke", out)["fig7"]["drone"]}
+    seen = []
+
+    def fake_train(run):
+        deadline = time.time() + 5  # fig8's runs wait (a little) for fig7 to be written first
+        while run.out not in fig7 and not (out / "fig7.md").is_file() and time.time() < deadline:
+            time.sleep(0.05)
+        seen.append((run.out in fig7, (out / "fig7.md").is_file()))
+        if run.name == "agent-lilac_dynamics-low_uncertainty-low_seed-1":
+            return 1, "boom"
+        fake_finished_runs([run], lambda r: 1.0 + r.config.train.seed)
+        return 0, ""
+
+    monkeypatch.setattr(sweep, "train_once", fake_train)
+    lines = []
+    result = reproduce(["fig7", "fig8"], "smoke", out, workers=1, echo=lines.append)
+    assert result["failed"] == 1 and sum(v.startswith("failed") for v in result["runs"].values()) == 1
+    # fig7 was written while fig8's runs still went on, and not before its own runs had ended.
+    assert all(written for in_fig7, written in seen if not in_fig7)
+    assert not any(written for in_fig7, written in seen if in_fig7)
+    md = (out / "fig8.md").read_text()
+    assert "Not finished, so not scored: agent-lilac_dynamics-low_uncertainty-low_seed-1." in md
+    assert "sweep: drone/agent-lilac_dynamics-low_uncertainty-low_seed-1 failed twice: boom" in lines
+    assert all(" 0 left" not in ln or " 0 running" in ln or "1 running" in ln for ln in lines)
+    # The folder now holds the smoke budget: another budget there is refused before anything runs.
+    with pytest.raises(UsageError, match="holds the 'smoke' budget's figures"):
+        reproduce(["fig7"], "small", out)
+
+
+def test_a_sweep_file_that_grids_over_another_key_is_refused(tmp_path):
+    import shutil
+
+    configs = tmp_path / "paper"
+    shutil.copytree(CONFIG_DIR / "smoke", configs / "smoke")
+    path = configs / "smoke" / "fig5_nav2d.toml"
+    path.write_text(path.read_text() + '"tde.paper" = [false, true]\n')
+    with pytest.raises(UsageError, match=re.escape("grids over tde.paper")):
+        plan(["fig5"], "smoke", tmp_path / "o", configs)

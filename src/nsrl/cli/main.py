@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -257,7 +258,7 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
 
     result = reproduce(a.figures, a.budget, a.out, backend=a.backend, workers=a.workers, address=a.address,
                        config_dir=a.configs or CONFIG_DIR, echo=lambda line: print(line, flush=True),
-                       live=sys.stdout.isatty())
+                       live=sys.stdout.isatty(), command=shlex.join(["nsrl", *a.argv]))
     return 1 if result["failed"] else 0
 
 
@@ -282,6 +283,7 @@ COMMANDS = {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs, "plot": cmd_
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)  # as called, for provenance
         return COMMANDS[args.command](args)
     except UsageError as e:
         print(f"nsrl: error: {e}", file=sys.stderr)

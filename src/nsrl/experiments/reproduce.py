@@ -33,12 +33,14 @@ import platform
 import shlex
 import subprocess
 import time
+import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomli_w
 
 from nsrl.errors import UsageError
 from nsrl.experiments.aggregate import BOOTSTRAP_REPS, finished, iqm, read_rows, run_score
@@ -57,6 +59,8 @@ from nsrl.experiments.sweep import (
 BUDGETS = ("smoke", "small", "full")
 CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs" / "paper"
 UNCERTAINTY_ORDER = ("low", "mid", "high")
+GRID_KEYS = ("agent", "env.dynamics", "env.uncertainty", "train.seed")
+MARKER = "reproduce.toml"
 
 
 @dataclass(frozen=True)
@@ -93,7 +97,7 @@ def sel(**values: str) -> tuple[tuple[str, str], ...]:
 
 def gain(text: str, paper: float | None, new: str, ref: str, cells: list[dict[str, str]]) -> Claim:
     """Agent ``new`` over agent ``ref``, averaged over ``cells``."""
-    shown = "-" if paper is None else f"{paper:+.1f}%"
+    shown = "-" if paper is None else f"+{paper:g}%"
     return Claim(text, paper, shown, +1,
                  tuple(Contrast(sel(agent=ref, **c), sel(agent=new, **c)) for c in cells))
 
@@ -101,7 +105,7 @@ def gain(text: str, paper: float | None, new: str, ref: str, cells: list[dict[st
 def drop(text: str, paper: float | None, agent: str, key: str, lo: str, hi: str,
          cells: list[dict[str, str]]) -> Claim:
     """How much ``agent`` loses from ``key = lo`` to ``key = hi``, averaged over ``cells``."""
-    shown = "no significant drop" if paper == 0 else "-" if paper is None else f"{paper:.1f}%"
+    shown = "no significant drop" if paper == 0 else "-" if paper is None else f"{paper:g}%"
     return Claim(text, paper, shown, -1,
                  tuple(Contrast(sel(agent=agent, **{key: lo}, **c), sel(agent=agent, **{key: hi}, **c))
                        for c in cells))
@@ -128,7 +132,10 @@ FIGURES: dict[str, Figure] = {
               [{"panel": "nav2d"}, {"panel": "minitaur"}]),
          gain("`tde-ogd` over `lilac`, Nav2D", None, "tde-ogd", "lilac", [{"panel": "nav2d"}]),
          gain("`tde-ogd` over `lilac`, Minitaur", None, "tde-ogd", "lilac", [{"panel": "minitaur"}])),
-        ("Nav2D at high dynamics and high uncertainty (`configs/nav2d_high_uncertainty.toml`); Minitaur"
+        ("The paper's \"46.4% improvement on average over LILAC\" is read here as the mean of the two"
+         " panels' gains of the final score; the abstract says \"up to 46.4%\", and the paper does not"
+         " say over what it averages (its Fig. 7 claim, on one env, is also \"on average\").",
+         "Nav2D at high dynamics and high uncertainty (`configs/nav2d_high_uncertainty.toml`); Minitaur"
          " with the base mass redrawn per episode (`configs/minitaur.toml`), the setting in which the"
          " `oracle` was shown to beat `sac` (from 2x10^5 steps on).",
          "`lstm-sac` is not in the paper: the generic recurrent baseline a reviewer asks for.")),
@@ -203,6 +210,11 @@ def plan(figs: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR
             if not path.is_file():
                 raise UsageError(f"{fig} has no {budget} sweep file for its {panel} panel ({path})")
             runs = expand(path, out / "runs" / panel)
+            extra = [k for k in runs[0].values if k not in GRID_KEYS]
+            if extra:
+                raise UsageError(f"{path.name} grids over {', '.join(extra)}; a figure's groups are"
+                                 f" {', '.join(GRID_KEYS)} (set other values in the file's tables, or"
+                                 " use nsrl sweep and nsrl aggregate)")
             for r in runs:
                 r.label = f"{panel}/{r.name}"
                 settings = read_settings(r.config)
@@ -214,13 +226,29 @@ def plan(figs: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR
     return result
 
 
+def check_budget(out: Path, budget: str, config_dir: Path) -> None:
+    """One ``--out`` holds one budget of one set of sweep files (their figures would overwrite)."""
+    marker = out / MARKER
+    if not marker.is_file():
+        return
+    held = tomllib.loads(marker.read_text())
+    if held.get("budget") != budget:
+        raise UsageError(f"{out} holds the {held.get('budget')!r} budget's figures; give the {budget!r}"
+                         " budget another --out")
+    if held.get("configs") != str(config_dir.resolve()):
+        raise UsageError(f"{out} holds figures of the sweep files in {held.get('configs')}; give these"
+                         " another --out")
+
+
 def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", workers: int | None = None,
               address: str | None = None, config_dir: Path = CONFIG_DIR, echo: Any = print,
-              live: bool = False) -> dict[str, Any]:
-    """Train (or go on with) every run the figures need, then write each figure's PNG, CSV and MD."""
+              live: bool = False, command: str | None = None) -> dict[str, Any]:
+    """Train (or go on with) every run the figures need, then write each figure's PNG, CSV and MD
+    (each as soon as all its runs have ended). ``command``: how it was called, for the pages."""
     figs = parse_figures(names)
     check_backend(backend, workers, address)
     layout = plan(figs, budget, out, config_dir)
+    check_budget(out, budget, config_dir)
     unique: dict[Path, SweepRun] = {}
     for panels in layout.values():
         for runs in panels.values():
@@ -231,8 +259,9 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
         for panel, runs in panels.items():
             path = sweep_file(config_dir, budget, fig, panel)
             record(path, out / "runs" / panel, runs, f"{fig}.sweep.toml")
+    (out / MARKER).write_text(tomli_w.dumps({"budget": budget, "configs": str(config_dir.resolve())}))
     t0 = time.time()
-    command = shlex.join(["nsrl", "reproduce", *names, "--budget", budget, "--out", str(out)])
+    command = command or shlex.join(["nsrl", "reproduce", *names, "--budget", budget, "--out", str(out)])
     written: dict[str, dict[str, str]] = {}
     ended: set[Path] = {r.out for r in unique.values() if status(r) == "done"}
 
@@ -242,12 +271,19 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
             ended.add(run.out)
         for fig, panels in layout.items():
             if fig not in written and all(r.out in ended for rs in panels.values() for r in rs):
-                written[fig] = write_figure(FIGURES[fig], budget, panels, out, command, time.time() - t0)
+                try:
+                    written[fig] = write_figure(FIGURES[fig], budget, panels, out, command,
+                                                time.time() - t0, config_dir)
+                except Exception as e:  # a damaged run file: the other runs and figures go on
+                    written[fig] = {"error": f"{type(e).__name__}: {e}"}
+                    echo(f"reproduce: could not write {fig}: {written[fig]['error']}")
+                    continue
                 echo(f"reproduce: wrote {written[fig]['md']}")
 
     write_ready()
     ran = execute(list(unique.values()), backend, workers, address, echo, live, after=write_ready)
-    return {"figures": written, "failed": ran["failed"], "runs": ran["runs"]}
+    broken = sum("error" in w for w in written.values())
+    return {"figures": written, "failed": ran["failed"] + broken, "runs": ran["runs"]}
 
 
 # --- scores -----------------------------------------------------------------------------------------
@@ -279,7 +315,11 @@ def resampled_means(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def claim_value(claim: Claim, scores: list[RunScore], metric: str = "train", seed: int = 0) -> dict[str, Any]:
-    """The claim's percentage and absolute difference with 95% stratified-bootstrap intervals."""
+    """The claim's percentage and absolute difference with 95% stratified-bootstrap intervals.
+
+    A percentage of a base whose interval holds 0 (Nav2D's returns cross 0) is no measure: then
+    ``pct`` and its interval are NaN, ``base_near_zero`` is set and the verdict goes by the absolute
+    difference."""
     rng = np.random.default_rng(seed)
     groups: dict[tuple, np.ndarray] = {}
     missing = []
@@ -292,32 +332,46 @@ def claim_value(claim: Claim, scores: list[RunScore], metric: str = "train", see
                 groups[s] = resampled_means(x, rng) if len(x) else np.array([])
     if missing:
         return {"missing": missing}
-    pct = np.mean([claim.sign * 100 * (groups[c.new] - groups[c.ref]) / np.abs(groups[c.ref])
-                   for c in claim.contrasts], axis=0)
-    diff = np.mean([claim.sign * (groups[c.new] - groups[c.ref]) for c in claim.contrasts], axis=0)
     n = min(len(pick(scores, s, metric)) for s in groups)
+    nan2 = [math.nan, math.nan]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        pct_ci = np.quantile(pct[1:], [0.025, 0.975]) if n > 1 else [math.nan, math.nan]
-        diff_ci = np.quantile(diff[1:], [0.025, 0.975]) if n > 1 else [math.nan, math.nan]
-    return {"pct": float(pct[0]), "pct_ci": [float(v) for v in pct_ci], "diff": float(diff[0]),
-            "diff_ci": [float(v) for v in diff_ci], "min_seeds": n}
+        bases = [groups[c.ref] for c in claim.contrasts]
+        near_zero = any(b[0] == 0 or (n > 1 and np.quantile(b[1:], 0.025) <= 0 <= np.quantile(b[1:], 0.975))
+                        for b in bases)
+        pct = np.mean([claim.sign * 100 * (groups[c.new] - groups[c.ref]) / np.abs(groups[c.ref])
+                       for c in claim.contrasts], axis=0)
+        diff = np.mean([claim.sign * (groups[c.new] - groups[c.ref]) for c in claim.contrasts], axis=0)
+        pct_ci = np.quantile(pct[1:], [0.025, 0.975]) if n > 1 and not near_zero else nan2
+        diff_ci = np.quantile(diff[1:], [0.025, 0.975]) if n > 1 else nan2
+    return {"pct": math.nan if near_zero else float(pct[0]), "pct_ci": [float(v) for v in pct_ci],
+            "diff": float(diff[0]), "diff_ci": [float(v) for v in diff_ci], "min_seeds": n,
+            "base_near_zero": near_zero}
 
 
 def verdict(claim: Claim, value: dict[str, Any]) -> str:
     if "missing" in value:
         return "not measured: no finished runs of " + "; ".join(value["missing"])
+    if value.get("base_near_zero"):
+        lo, hi = value["diff_ci"]
+        what = "drop" if claim.sign < 0 else "difference"
+        if math.isnan(lo):
+            return "no percentage (the base is 0); one seed: no interval"
+        side = "above 0" if lo > 0 else "below 0" if hi < 0 else "not separated from 0"
+        return f"no percentage: the base's interval holds 0; the absolute {what} is {side}"
     lo, hi = value["pct_ci"]
     if math.isnan(lo):
         return "one seed: no interval"
     if claim.paper is None:
         return "above 0" if lo > 0 else "below 0" if hi < 0 else "interval includes 0"
+    if claim.paper == 0:  # the paper's "no significant degradation"
+        if lo > 0:
+            return "a significant drop, where the paper finds none"
+        return "a gain (no degradation)" if hi < 0 else f"no drop detected (n={value['min_seeds']} seeds)"
     if lo <= claim.paper <= hi:
-        if claim.paper != 0 and lo <= 0 <= hi:
+        if lo <= 0 <= hi:
             return "inconclusive: our interval holds both 0 and the paper's value"
         return "consistent with the paper (its value is inside our interval)"
-    if claim.paper == 0:
-        return "a significant drop, where the paper finds none" if lo > 0 else "a significant gain"
     side = "larger" if lo > claim.paper else "smaller"
     opposite = (claim.paper > 0 and hi < 0) or (claim.paper < 0 and lo > 0)
     return f"{side} than the paper's" + (", and of the opposite sign" if opposite else "")
@@ -349,7 +403,8 @@ def group_table(scores: list[RunScore]) -> list[dict[str, Any]]:
 
 def bound_checks(scores: list[RunScore]) -> list[dict[str, Any]]:
     """``oracle`` - ``sac`` in every cell that has both: whether the hidden parameter matters here."""
-    cells = sorted({tuple((k, s.keys[k]) for k in ("panel", "dynamics", "uncertainty")) for s in scores})
+    cells = list(dict.fromkeys(tuple((k, s.keys[k]) for k in ("panel", "dynamics", "uncertainty"))
+                               for s in scores))  # in the sweep files' order (low before high)
     out = []
     for cell in cells:
         where = dict(cell)
@@ -379,7 +434,7 @@ def agents_in_order(scores: list[RunScore]) -> list[str]:
 
 
 def write_figure(fig: Figure, budget: str, panels: dict[str, list[SweepRun]], out: Path, command: str,
-                 elapsed: float) -> dict[str, str]:
+                 elapsed: float, config_dir: Path = CONFIG_DIR) -> dict[str, str]:
     scores = score_runs(panels)
     png, csv_path, md = out / f"{fig.name}.png", out / f"{fig.name}.csv", out / f"{fig.name}.md"
     out.mkdir(parents=True, exist_ok=True)
@@ -396,7 +451,8 @@ def write_figure(fig: Figure, budget: str, panels: dict[str, list[SweepRun]], ou
                   [[g["panel"], g["dynamics"], g["uncertainty"], g["agent"], g["train"]["n"],
                     " ".join(map(str, g["seeds"])), g["train"]["mean"], g["train"]["iqm"],
                     *g["train"]["ci95"], g["eval"]["mean"], *g["eval"]["ci95"]] for g in table])
-    md.write_text(figure_markdown(fig, budget, scores, table, command, elapsed))
+    files = [str(sweep_file(config_dir, budget, fig.name, p)) for p in fig.panels]
+    md.write_text(figure_markdown(fig, budget, scores, table, command, elapsed, files))
     return {"png": str(png), "csv": str(csv_path), "md": str(md)}
 
 
@@ -417,6 +473,15 @@ def _plt() -> Any:
     return plt
 
 
+#: One colour per agent in every figure (matplotlib's tab10 order).
+AGENT_COLORS = {"tde-ogd": "C0", "lilac": "C1", "slac": "C2", "lstm-sac": "C3", "sac": "C7", "oracle": "C8",
+                "te-ogd": "C4", "tde": "C5"}
+
+
+def agent_color(agent: str) -> str:
+    return AGENT_COLORS.get(agent, "C9")
+
+
 PANEL_TITLES = {"nav2d": "2-D navigation", "minitaur": "Minitaur", "drone": "DroneWind"}
 
 
@@ -427,7 +492,7 @@ def plot_curves(fig: Figure, scores: list[RunScore], png: Path, bins: int = 30) 
     f, axes = plt.subplots(1, len(fig.panels), figsize=(max(6 * len(fig.panels), 7), 4.6), squeeze=False)
     rows: list[list[Any]] = []
     for ax, panel in zip(axes[0], fig.panels, strict=True):
-        here = [s for s in scores if s.keys["panel"] == panel and s.rows]
+        here = [s for s in scores if s.keys["panel"] == panel and s.scored]  # the runs the claims use
         steps = max((s.run.config.train.steps for s in here), default=1)
         edges = np.linspace(0, steps, bins + 1)
         centers = (edges[:-1] + edges[1:]) / 2
@@ -452,9 +517,9 @@ def plot_curves(fig: Figure, scores: list[RunScore], png: Path, bins: int = 30) 
                     lo, hi = np.nanquantile(boot, 0.025, axis=0), np.nanquantile(boot, 0.975, axis=0)
                 else:
                     lo = hi = np.full_like(mean, np.nan)
-            ax.plot(centers, mean, label=f"{agent} (n={len(curves)})")
+            ax.plot(centers, mean, label=f"{agent} (n={len(curves)})", color=agent_color(agent))
             if len(curves) > 1:
-                ax.fill_between(centers, lo, hi, alpha=0.2)
+                ax.fill_between(centers, lo, hi, alpha=0.2, color=agent_color(agent))
             rows += [[panel, agent, int(c), len(curves), float(m), float(a), float(b)]
                      for c, m, a, b in zip(centers, mean, lo, hi, strict=True)]
         ax.set_title(PANEL_TITLES.get(panel, panel))
@@ -492,7 +557,7 @@ def plot_bars(fig: Figure, scores: list[RunScore], png: Path) -> None:
                 lo, hi = g["train"]["ci95"]
                 err[0].append(0 if math.isnan(lo) else g["train"]["mean"] - lo)
                 err[1].append(0 if math.isnan(hi) else hi - g["train"]["mean"])
-            ax.bar(xs, ys, width, yerr=err, capsize=3, label=agent)
+            ax.bar(xs, ys, width, yerr=err, capsize=3, label=agent, color=agent_color(agent))
         ax.set_xticks(range(len(uncs)), [f"{u} uncertainty" for u in uncs])
         ax.set_title(f"{PANEL_TITLES.get(fig.panels[0], fig.panels[0])}, {dyn} dynamics")
         ax.set_ylabel("train return, last third of steps")
@@ -508,6 +573,7 @@ def plot_bars(fig: Figure, scores: list[RunScore], png: Path) -> None:
 def provenance(scores: list[RunScore]) -> dict[str, Any]:
     """Git SHAs the runs were trained at, and their compute time (the runs' own clocks)."""
     shas: set[str] = set()
+    hosts: set[str] = set()
     seconds = 0.0
     for s in scores:
         prov = s.run.out / "provenance.jsonl"
@@ -515,6 +581,7 @@ def provenance(scores: list[RunScore]) -> dict[str, Any]:
             for line in prov.read_text().splitlines():
                 if '"git"' in line:
                     entry = json.loads(line)
+                    hosts.add(str(entry.get("host", "?")))
                     shas.add(str(entry.get("git", ""))[:7] + ("-dirty" if entry.get("git_dirty") else ""))
         if s.rows:
             seconds += float(s.rows[-1].get("wall_time") or 0)
@@ -522,7 +589,7 @@ def provenance(scores: list[RunScore]) -> dict[str, Any]:
         if report.is_file():
             seconds += sum(float(v) for v in json.loads(report.read_text()).get("seconds", {}).values()
                            if isinstance(v, int | float))
-    return {"shas": sorted(shas), "core_hours": seconds / 3600}
+    return {"shas": sorted(shas), "hosts": sorted(hosts), "core_hours": seconds / 3600}
 
 
 def git_head() -> str:
@@ -534,18 +601,19 @@ def git_head() -> str:
 
 
 def figure_markdown(fig: Figure, budget: str, scores: list[RunScore], table: list[dict[str, Any]],
-                    command: str, elapsed: float) -> str:
+                    command: str, elapsed: float, files: list[str]) -> str:
     prov = provenance(scores)
     scored = [s for s in scores if s.scored]
     seeds = sorted({s.seed for s in scored})
     lines = [f"# {fig.name}: {fig.caption}", "",
              f"The paper's Figure {fig.name[3:]} reproduced by nsrl at the `{budget}` budget.", "",
-             f"- Command: `{command}` (sweep files `configs/paper/{budget}/{fig.name}_*.toml`)",
+             f"- Command: `{command}`; sweep files {', '.join(f'`{f}`' for f in files)}",
              f"- Runs: {len(scored)} of {len(scores)} finished and scored; seeds {seeds}",
              f"- Git: the runs were trained at {', '.join(prov['shas']) or 'unknown'}; this page was"
              f" written at {git_head()}",
-             f"- Machine: {platform.machine()}, {platform.system()}, {_cores()} cores, Python"
-             f" {platform.python_version()}",
+             f"- Machine: the runs trained on {', '.join(prov['hosts']) or 'unknown'} (hosts in their"
+             f" provenance); this page was written on {platform.node()}: {platform.machine()},"
+             f" {platform.system()}, {_cores()} cores, Python {platform.python_version()}",
              f"- Compute: {prov['core_hours']:.2f} core-hours (the runs' own clocks); this sitting of the"
              f" command: {elapsed / 60:.1f} min wall", ""]
     if fig.claims:

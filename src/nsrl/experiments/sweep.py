@@ -245,9 +245,13 @@ def attempt(run: SweepRun, progress: Progress | None = None) -> tuple[SweepRun, 
     """The run, and once more if it fails (a crash or a kill resumes from its checkpoint)."""
     if progress is not None:
         progress.started(run.label)
-    rc, err = train_once(run)
-    if rc != 0:
+    try:
         rc, err = train_once(run)
+        if rc != 0:
+            rc, err = train_once(run)
+    finally:
+        if progress is not None:
+            progress.stopped(run.label)
     return run, rc, err
 
 
@@ -265,7 +269,7 @@ class Progress:
         if live:
             from rich.live import Live
 
-            self.live = Live(self.render(), refresh_per_second=1, transient=False)
+            self.live = Live(get_renderable=self.render, refresh_per_second=1, transient=False)
 
     def __enter__(self) -> Progress:
         if self.live is not None:
@@ -274,7 +278,7 @@ class Progress:
 
     def __exit__(self, *exc: Any) -> None:
         if self.live is not None:
-            self.live.update(self.render())
+            self.live.refresh()
             self.live.stop()
 
     @property
@@ -291,7 +295,12 @@ class Progress:
         with self.lock:
             self.running.add(name)
         if self.live is not None:
-            self.live.update(self.render())
+            self.live.refresh()
+
+    def stopped(self, name: str) -> None:
+        """The run's process has ended (its result is counted by ``finished``, in the main thread)."""
+        with self.lock:
+            self.running.discard(name)
 
     def eta_min(self) -> float | None:
         if not self.count:
@@ -300,7 +309,8 @@ class Progress:
 
     def summary(self) -> str:
         eta = self.eta_min()
-        running = len(self.running) if self.ray_running is None else self.ray_running
+        with self.lock:
+            running = len(self.running) if self.ray_running is None else self.ray_running
         waiting = max(self.left - running, 0)
         return (f"{self.done + self.count - self.failed}/{self.total} done, {running} running,"
                 f" {self.failed} failed, {waiting} left, ETA {'-' if eta is None else f'{eta:.0f} min'}")
@@ -310,7 +320,9 @@ class Progress:
 
         elapsed = (time.time() - self.t0) / 60
         text = Text(f"sweep: {self.summary()}, {elapsed:.0f} min so far", style="bold")
-        for name in sorted(self.running):
+        with self.lock:
+            names = sorted(self.running)
+        for name in names:
             text.append(f"\n  running {name}", style="dim")
         return text
 
@@ -324,7 +336,7 @@ class Progress:
             self.failed += 1
             self.line(f"sweep: {name} failed twice: {err}")
         if self.live is not None:
-            self.live.update(self.render())
+            self.live.refresh()
         else:
             self.echo(f"sweep: {self.summary()}")
         return "done" if rc == 0 else f"failed: {err}"
