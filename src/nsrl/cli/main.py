@@ -97,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--workers", type=int, help="runs at a time (default: one per core)")
     rp.add_argument("--address", help="a Ray cluster's address (--backend ray)")
     rp.add_argument("--configs", type=Path, help="a folder of sweep files in place of configs/paper")
+    rp.add_argument("--dry-run", action="store_true", help="say what would run, run and write nothing")
 
     pl = sub.add_parser("plot", help="learning curves of runs")
     pl.add_argument("runs", type=Path, nargs="+")
@@ -254,8 +255,11 @@ def cmd_aggregate(a: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
-    from nsrl.experiments.reproduce import CONFIG_DIR, reproduce
+    from nsrl.experiments.reproduce import CONFIG_DIR, describe, reproduce
 
+    if a.dry_run:
+        print("\n".join(describe(a.figures, a.budget, a.out, a.configs or CONFIG_DIR)))
+        return 0
     result = reproduce(a.figures, a.budget, a.out, backend=a.backend, workers=a.workers, address=a.address,
                        config_dir=a.configs or CONFIG_DIR, echo=lambda line: print(line, flush=True),
                        live=sys.stdout.isatty(), command=shlex.join(["nsrl", *a.argv]))

@@ -240,6 +240,24 @@ def check_budget(out: Path, budget: str, config_dir: Path) -> None:
                          " another --out")
 
 
+def describe(names: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR) -> list[str]:
+    """What ``reproduce`` would run, without running or writing anything (``--dry-run``)."""
+    layout = plan(parse_figures(names), budget, out, config_dir)
+    check_budget(out, budget, config_dir)
+    lines, unique = [], {}
+    for fig, panels in layout.items():
+        for panel, runs in panels.items():
+            agents = sorted({r.config.agent for r in runs})
+            steps = sorted({r.config.train.steps for r in runs})
+            done = sum(status(r) == "done" for r in runs)
+            lines.append(f"{fig} {panel}: {len(runs)} runs ({done} done), {', '.join(map(str, steps))} steps,"
+                         f" agents {', '.join(agents)} ({sweep_file(config_dir, budget, fig, panel)})")
+            unique.update({r.out: r for r in runs})
+    todo = sum(status(r) != "done" for r in unique.values())
+    lines.append(f"{len(unique)} distinct runs (figures share some), {todo} to train, under {out / 'runs'}")
+    return lines
+
+
 def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", workers: int | None = None,
               address: str | None = None, config_dir: Path = CONFIG_DIR, echo: Any = print,
               live: bool = False, command: str | None = None) -> dict[str, Any]:
