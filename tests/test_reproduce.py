@@ -253,6 +253,7 @@ def test_dry_run_says_what_would_run_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["reproduce", "fig4", "fig5", "--budget", "small", "--out", str(out), "--dry-run"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[0].startswith("fig4 nav2d: 72 runs (0 done), 10000 steps, agents lilac, oracle, sac, tde-ogd")
+    assert lines[0].startswith("fig4 nav2d: 72 runs (0 done), 10000 steps, agents lilac, oracle, sac,"
+                               " tde-ogd")
     assert lines[-1].startswith("90 distinct runs (figures share some), 90 to train")  # 72 + 27 - 9 shared
     assert not out.exists()
