@@ -236,7 +236,7 @@ def execute(runs: list[SweepRun], backend: str = "local", workers: int | None = 
                     results[run.label] = progress.finished(run.label, rc, err)
                     if after is not None:
                         after(run)
-        else:
+        elif todo:  # nothing to run: no Ray instance to start
             results.update(run_on_ray(import_ray(), todo, workers, address, progress, after))
     return {"runs": results, "failed": progress.failed}
 
