@@ -62,11 +62,13 @@ def agent_config(data: dict[str, Any]) -> dict[str, Any]:
 def finished(run: Path, steps: int) -> bool:
     """Whether the run reached its step target: a checkpoint at the final step, where the folder has
     checkpoints (a folder of copied files without ``provenance.jsonl`` counts as done)."""
+    from nsrl.experiments.checkpoint import latest_step  # here: it brings torch, which a summary rarely needs
+
     folder = run / "checkpoints"
     if not folder.is_dir():  # copied files, or a run before its first checkpoint (it has provenance)
         return not (run / "provenance.jsonl").is_file()
-    ckpts = sorted(folder.glob("step_*.pt"))
-    return bool(ckpts) and int(ckpts[-1].stem.split("_")[1]) >= steps
+    step = latest_step(folder)
+    return step is not None and step >= steps
 
 
 def read_rows(run: Path) -> list[dict[str, str]]:

@@ -56,6 +56,12 @@ def list_checkpoints(folder: Path) -> list[Path]:
     return sorted(folder.glob("step_*.pt")) if folder.is_dir() else []
 
 
+def latest_step(folder: Path) -> int | None:
+    """The env step of the newest checkpoint in ``folder`` (``None`` without one)."""
+    ckpts = list_checkpoints(folder)
+    return int(ckpts[-1].stem.split("_")[1]) if ckpts else None
+
+
 def load_latest(folder: Path) -> dict[str, Any] | None:
     """The newest checkpoint that loads (a torn write is never visible thanks to the rename)."""
     for path in reversed(list_checkpoints(folder)):

@@ -28,7 +28,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import platform
 import shlex
 import subprocess
@@ -43,13 +42,15 @@ import numpy as np
 import tomli_w
 
 from nsrl.errors import UsageError
-from nsrl.experiments.aggregate import BOOTSTRAP_REPS, finished, iqm, read_rows, run_score
+from nsrl.experiments.aggregate import BOOTSTRAP_REPS, finished, read_rows, run_score, summary
 from nsrl.experiments.config import read_settings
 from nsrl.experiments.figures import binned_curve
+from nsrl.experiments.provenance import read as read_provenance
 from nsrl.experiments.sweep import (
     SweepRun,
     check_backend,
     check_unchanged,
+    cores,
     execute,
     expand,
     record,
@@ -174,6 +175,7 @@ class RunScore:
     train: float
     eval: float
     rows: list[dict[str, str]] = field(default_factory=list)
+    done: bool = True  # reached its step target (``scored`` also needs a train episode to score)
 
 
 def sweep_file(config_dir: Path, budget: str, fig: str, panel: str) -> Path:
@@ -317,7 +319,8 @@ def score_runs(panels: dict[str, list[SweepRun]]) -> list[RunScore]:
             rows = read_rows(r.out) if (r.out / "metrics.csv").is_file() else []
             done = bool(rows) and finished(r.out, cfg.train.steps)
             train, ev = run_score(rows, cfg.train.steps, None) if done else (math.nan, math.nan)
-            out.append(RunScore(r, keys, cfg.train.seed, done and not math.isnan(train), train, ev, rows))
+            scored = done and not math.isnan(train)
+            out.append(RunScore(r, keys, cfg.train.seed, scored, train, ev, rows, done))
     return out
 
 
@@ -401,20 +404,13 @@ def group_table(scores: list[RunScore]) -> list[dict[str, Any]]:
     for s in scores:
         cell = tuple(s.keys[k] for k in ("panel", "dynamics", "uncertainty", "agent"))
         cells.setdefault(cell, []).append(s)
-    rng = np.random.default_rng(0)
     out = []
     for (panel, dyn, unc, agent), items in cells.items():
         row: dict[str, Any] = {"panel": panel, "dynamics": dyn, "uncertainty": unc, "agent": agent,
                                "runs": len(items), "seeds": [s.seed for s in items if s.scored]}
         for metric in ("train", "eval"):
-            x = np.array([getattr(s, metric) for s in items if s.scored])
-            x = x[~np.isnan(x)]
-            if len(x) == 0:
-                row[metric] = {"n": 0, "mean": math.nan, "iqm": math.nan, "ci95": [math.nan, math.nan]}
-                continue
-            ci = np.quantile(resampled_means(x, rng)[1:], [0.025, 0.975]) if len(x) > 1 else [math.nan] * 2
-            row[metric] = {"n": len(x), "mean": float(x.mean()), "iqm": iqm(x),
-                           "ci95": [float(v) for v in ci]}
+            x = [getattr(s, metric) for s in items if s.scored]
+            row[metric] = {"n": sum(not math.isnan(v) for v in x), **summary(x)}  # aggregate's statistics
         out.append(row)
     return out
 
@@ -594,13 +590,9 @@ def provenance(scores: list[RunScore]) -> dict[str, Any]:
     hosts: set[str] = set()
     seconds = 0.0
     for s in scores:
-        prov = s.run.out / "provenance.jsonl"
-        if prov.is_file():
-            for line in prov.read_text().splitlines():
-                if '"git"' in line:
-                    entry = json.loads(line)
-                    hosts.add(str(entry.get("host", "?")))
-                    shas.add(str(entry.get("git", ""))[:7] + ("-dirty" if entry.get("git_dirty") else ""))
+        for entry in read_provenance(s.run.out):
+            hosts.add(str(entry.get("host", "?")))
+            shas.add(str(entry.get("git") or "")[:7] + ("-dirty" if entry.get("git_dirty") else ""))
         if s.rows:
             seconds += float(s.rows[-1].get("wall_time") or 0)
         report = s.run.out / "tde_report.json"
@@ -631,7 +623,7 @@ def figure_markdown(fig: Figure, budget: str, scores: list[RunScore], table: lis
              f" written at {git_head()}",
              f"- Machine: the runs trained on {', '.join(prov['hosts']) or 'unknown'} (hosts in their"
              f" provenance); this page was written on {platform.node()}: {platform.machine()},"
-             f" {platform.system()}, {_cores()} cores, Python {platform.python_version()}",
+             f" {platform.system()}, {cores()} cores, Python {platform.python_version()}",
              f"- Compute: {prov['core_hours']:.2f} core-hours (the runs' own clocks); this sitting of the"
              f" command: {elapsed / 60:.1f} min wall", ""]
     if fig.claims:
@@ -672,9 +664,8 @@ def figure_markdown(fig: Figure, budget: str, scores: list[RunScore], table: lis
                      f" {fmt(t['mean'])} | {fmt(t['iqm'])} | {fmt_ci(t['ci95'])} | {fmt(e['mean'])} |"
                      f" {fmt_ci(e['ci95'])} |")
     lines += ["", f"Files: `{fig.name}.png` (the figure), `{fig.name}.csv` (the numbers behind it)."]
-    unfinished = [s.run.out.name for s in scores
-                  if not s.rows or not finished(s.run.out, s.run.config.train.steps)]
-    unscored = [s.run.out.name for s in scores if not s.scored and s.run.out.name not in unfinished]
+    unfinished = [s.run.out.name for s in scores if not s.done]
+    unscored = [s.run.out.name for s in scores if s.done and not s.scored]
     if unfinished:
         lines += ["", f"Not finished, so not scored: {', '.join(unfinished)}."]
     if unscored:
@@ -685,5 +676,3 @@ def figure_markdown(fig: Figure, budget: str, scores: list[RunScore], table: lis
     return "\n".join(lines) + "\n"
 
 
-def _cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1

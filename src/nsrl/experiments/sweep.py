@@ -36,7 +36,7 @@ import tomli_w
 
 from nsrl.agents import AGENTS
 from nsrl.errors import UsageError
-from nsrl.experiments.checkpoint import list_checkpoints
+from nsrl.experiments.checkpoint import latest_step
 from nsrl.experiments.config import RunConfig, dump_config, from_dict, load_config, read_settings, to_dict
 from nsrl.experiments.runner import validate
 
@@ -134,8 +134,8 @@ def expand(path: Path, out: Path) -> list[SweepRun]:
 
 def status(run: SweepRun) -> str:
     """``done`` (a checkpoint at the final step), ``resume`` (started) or ``new``."""
-    ckpts = list_checkpoints(run.out / "checkpoints")
-    if ckpts and int(ckpts[-1].stem.split("_")[1]) >= run.config.train.steps:
+    step = latest_step(run.out / "checkpoints")
+    if step is not None and step >= run.config.train.steps:
         return "done"
     return "resume" if (run.out / "config.toml").is_file() else "new"
 
@@ -225,8 +225,7 @@ def execute(runs: list[SweepRun], backend: str = "local", workers: int | None = 
     results: dict[str, str] = {r.label: "done" for r in runs if r not in todo}
     with Progress(len(runs), len(runs) - len(todo), len(todo), echo, live) as progress:
         if backend == "local":
-            cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-            k = workers or cores
+            k = workers or cores()
             progress.line(f"sweep: {len(runs)} runs, {progress.done} already done, {len(todo)} to run,"
                           f" {k} at a time")
             with ThreadPoolExecutor(max_workers=k) as pool:
@@ -241,17 +240,20 @@ def execute(runs: list[SweepRun], backend: str = "local", workers: int | None = 
     return {"runs": results, "failed": progress.failed}
 
 
-def attempt(run: SweepRun, progress: Progress | None = None) -> tuple[SweepRun, int, str]:
+def cores() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def attempt(run: SweepRun, progress: Progress) -> tuple[SweepRun, int, str]:
     """The run, and once more if it fails (a crash or a kill resumes from its checkpoint)."""
-    if progress is not None:
-        progress.started(run.label)
+    progress.started(run.label)
     try:
         rc, err = train_once(run)
         if rc != 0:
             rc, err = train_once(run)
     finally:
-        if progress is not None:
-            progress.stopped(run.label)
+        progress.stopped(run.label)
     return run, rc, err
 
 
@@ -329,7 +331,7 @@ class Progress:
     def finished(self, name: str, rc: int, err: str, running: int | None = None) -> str:
         with self.lock:
             self.count += 1
-            self.running.discard(name)
+            self.running.discard(name)  # already gone where its worker said ``stopped``
             if running is not None:
                 self.ray_running = min(running, self.left)
         if rc != 0:
