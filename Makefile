@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-all smoke bench lint clean
+.PHONY: install demo test test-all smoke bench bench-setup lint clean
 
 install: $(STAMP)
 
@@ -30,7 +30,17 @@ smoke: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-bench: $(STAMP)
+SBX := benchmarks/.venv-sbx
+
+bench-setup: $(SBX)/.installed
+
+$(SBX)/.installed: benchmarks/requirements-sbx.txt
+	test -x $(SBX)/bin/python || $(PY) -m venv $(SBX)
+	$(SBX)/bin/python -m pip install -q -r benchmarks/requirements-sbx.txt
+	@touch $@
+
+bench: $(STAMP) bench-setup
+	$(BIN)/python benchmarks/peers.py
 	$(BIN)/python benchmarks/throughput.py
 	$(BIN)/python benchmarks/agent_cost.py
 	$(BIN)/python benchmarks/agent_cost.py --agents sac lilac slac lstm-sac

@@ -141,3 +141,17 @@ def test_a_killed_sweep_takes_its_runs_with_it_and_a_rerun_finishes_them(tmp_pat
     assert status(run) == "resume"
     p = nsrl("sweep", path, "--out", out)
     assert "1 to run" in p.stdout and status(run) == "done"
+
+
+def test_a_run_made_before_a_setting_existed_is_kept_with_the_value_it_was_made_with(tmp_path):
+    from nsrl.experiments.config import dump_config
+    from nsrl.experiments.sweep import check_unchanged
+
+    run = expand(sweep_file(tmp_path, '"train.seed" = [0]'), tmp_path / "out")[0]
+    run.out.mkdir(parents=True)
+    old = dump_config(run.config).replace('update = "fused"\n', "").replace('matmul = "auto"\n', "")
+    (run.out / "config.toml").write_text(old)
+    check_unchanged(run)  # sac.update/matmul absent: the run resumes as it began (autograd, fp32)
+    (run.out / "config.toml").write_text(old.replace("[sac]\n", '[sac]\nupdate = "autograd"\n'))
+    with pytest.raises(UsageError, match="holds a run with other settings"):
+        check_unchanged(run)  # written after the key existed: the values must agree

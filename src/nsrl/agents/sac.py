@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -19,7 +19,9 @@ from torch import nn
 from nsrl.agents.base import Agent, Context, NoContext, OracleContext, SpaceSpec
 from nsrl.agents.buffers import Batch, ReplayBuffer
 from nsrl.agents.networks import TanhGaussianActor, TwinQ
+from nsrl.agents.sac_fused import FusedSACUpdate, native_bf16
 from nsrl.agents.sac_losses import actor_loss, alpha_loss, critic_loss, soft_target
+from nsrl.errors import UsageError
 from nsrl.optim.flat import FlatAdam
 
 OptimizerFactory = Callable[[Iterable[nn.Parameter], float], torch.optim.Optimizer]
@@ -54,6 +56,29 @@ class SACConfig:
     steps against the critic from *before* this step's critic update instead of after it."""
     compile: bool = False
     """torch.compile the update (for other hardware; slower than eager on CPU: docs/performance.md)."""
+    update: str = "fused"
+    """``fused``: the gradient step with hand-written backward passes (:mod:`nsrl.agents.sac_fused`,
+    the same gradients at a fraction of the per-op cost); ``autograd``: the losses of
+    :mod:`nsrl.agents.sac_losses` through autograd. ``parallel_update`` and ``compile`` use
+    ``autograd``."""
+    matmul: str = "auto"
+    """Precision of the hidden H x H matmuls in the update: ``bf16`` (bfloat16 inputs, float32
+    accumulation and output; weights, gradients and all else stay float32), ``fp32``, or ``auto``
+    = ``bf16`` on CPUs that multiply bfloat16 natively (AMX, AVX512-BF16), else ``fp32``. Acting
+    is always float32."""
+
+    ADDED_KEYS: ClassVar[dict[str, Any]] = {"update": "autograd", "matmul": "fp32"}
+    """What runs saved before these keys existed were made with (read when they resume)."""
+
+    def __post_init__(self) -> None:
+        if self.update not in ("fused", "autograd"):
+            raise UsageError(f"sac.update must be fused|autograd, got {self.update!r}")
+        if self.matmul not in ("auto", "bf16", "fp32"):
+            raise UsageError(f"sac.matmul must be auto|bf16|fp32, got {self.matmul!r}")
+
+    def bf16(self) -> bool:
+        """Whether the update's hidden matmuls run in bfloat16 (``matmul`` resolved)."""
+        return self.matmul == "bf16" or (self.matmul == "auto" and native_bf16())
 
 
 def adam(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:
@@ -105,7 +130,15 @@ class SACLearner:
             self._snapshot = TwinQ(obs_dim, act_dim, cfg.hidden_sizes).requires_grad_(False)
             self._snapshot_params = list(self._snapshot.parameters())
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="sac-actor")
-        self._step = torch.compile(self._update) if cfg.compile else self._update
+        if cfg.compile:
+            self._step = torch.compile(self._update)
+        elif cfg.update == "fused" and not cfg.parallel_update:
+            for p in [*self.actor.parameters(), *self.critic.parameters(), self.log_alpha]:
+                if p.grad is None:  # the fused step writes gradients in place
+                    p.grad = torch.zeros_like(p)
+            self._step = FusedSACUpdate(self, cfg.bf16())
+        else:
+            self._step = self._update
 
     def update(self, batch: Batch) -> torch.Tensor:
         """One SAC step; returns stats ``[critic_loss, actor_loss, alpha, q_mean, entropy]``."""

@@ -59,8 +59,10 @@ class TrainConfig:
     """Deterministic episodes per evaluation."""
     log_every: int = 1000
     """Steps between TensorBoard/progress log lines."""
-    threads: int = 0
-    """torch intra-op threads; 0 = one per available core, at most 2."""
+    threads: int = 1
+    """torch intra-op threads. 1 (default): runs side by side never slow each other (two
+    2-thread runs on two cores slow each other several-fold: docs/performance.md#threads);
+    0 = one per available core, at most 2 (a little faster for a run alone)."""
     matmul_precision: str = "highest"
     """``highest`` = exact fp32 matmuls; ``medium`` lets oneDNN use bf16 (AMX) inside them."""
 
@@ -230,7 +232,28 @@ def _run_config_from_dict(data: dict[str, Any]) -> RunConfig:
     return RunConfig(**parts)
 
 
-def load_config(path: str | Path) -> RunConfig:
+def fill_added_keys(data: dict[str, Any]) -> dict[str, Any]:
+    """A run folder's saved config with the keys added to nsrl after it was written filled in with
+    the values that run was made with (each section's ``ADDED_KEYS``), so it resumes as it began."""
+    kinds: dict[str, Any] = {"env": EnvConfig, "train": TrainConfig, **CONFIG_SECTIONS}
+    for key, section in data.items():
+        added = getattr(kinds.get(key), "ADDED_KEYS", {})
+        if isinstance(section, dict):
+            for k, v in added.items():
+                section.setdefault(k, v)
+    return data
+
+
+def added_keys_missing(path: str | Path) -> set[str]:
+    """The ``section.key`` names a saved config at ``path`` predates (see :func:`fill_added_keys`)."""
+    data = tomllib.loads(Path(path).read_text())
+    kinds: dict[str, Any] = {"env": EnvConfig, "train": TrainConfig, **CONFIG_SECTIONS}
+    return {f"{key}.{k}" for key, section in data.items() if isinstance(section, dict)
+            for k in getattr(kinds.get(key), "ADDED_KEYS", {}) if k not in section}
+
+
+def load_config(path: str | Path, saved: bool = False) -> RunConfig:
+    """The config in TOML file ``path``; ``saved``: a run folder's own (see :func:`fill_added_keys`)."""
     p = Path(path)
     if not p.is_file():
         raise UsageError(f"config file {str(p)!r} not found")
@@ -238,7 +261,7 @@ def load_config(path: str | Path) -> RunConfig:
         data = tomllib.loads(p.read_text())
     except tomllib.TOMLDecodeError as e:
         raise UsageError(f"malformed TOML in {p}: {e}") from None
-    return from_dict(RunConfig, data)
+    return from_dict(RunConfig, fill_added_keys(data) if saved else data)
 
 
 def read_settings(cfg: RunConfig) -> dict[str, Any]:

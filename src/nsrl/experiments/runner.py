@@ -316,7 +316,7 @@ def load_run_config(out: Path) -> RunConfig:
         raise UsageError(f"run folder {str(out)!r} not found")
     if not (out / "config.toml").is_file():
         raise UsageError(f"{out} holds no run (no config.toml)")
-    return load_config(out / "config.toml")
+    return load_config(out / "config.toml", saved=True)
 
 
 def load_trained(out: Path, make: EnvFactory | None = None) -> tuple[Run, dict[str, Any]]:

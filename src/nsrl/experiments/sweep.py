@@ -37,7 +37,15 @@ import tomli_w
 from nsrl.agents import AGENTS
 from nsrl.errors import UsageError
 from nsrl.experiments.checkpoint import latest_step
-from nsrl.experiments.config import RunConfig, dump_config, from_dict, load_config, read_settings, to_dict
+from nsrl.experiments.config import (
+    RunConfig,
+    added_keys_missing,
+    dump_config,
+    from_dict,
+    load_config,
+    read_settings,
+    to_dict,
+)
 from nsrl.experiments.runner import validate
 
 SWEEP_FILE = "sweep.toml"
@@ -145,9 +153,14 @@ def check_unchanged(run: SweepRun) -> None:
     differ (the run is then extended), since a rerun resumes the folder's own config."""
     if not (run.out / "config.toml").is_file():
         return
-    saved = load_config(run.out / "config.toml")
+    saved = load_config(run.out / "config.toml", saved=True)
     ours, theirs = read_settings(run.config), read_settings(saved)
     ours["train"]["steps"] = theirs["train"]["steps"] = 0
+    # A run made before a key existed keeps the value it was made with (it resumes so).
+    for name in added_keys_missing(run.out / "config.toml"):
+        section, key = name.split(".")
+        if section in ours and section in theirs:
+            ours[section][key] = theirs[section][key]
     if ours != theirs or run.config.train.steps < saved.train.steps:
         raise UsageError(f"{run.out} holds a run with other settings than this sweep gives it; sweep into"
                          " a new --out (or remove that run folder)")

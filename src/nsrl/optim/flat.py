@@ -83,8 +83,21 @@ class FlatAdam(torch.optim.Optimizer):
 
     @torch.no_grad()
     def step(self, closure: Any = None) -> None:  # type: ignore[override]
+        """``self.inner.step()``; once its state exists, the same fused kernel called directly
+        (``torch.optim.Adam``'s own dispatch costs more than the kernel on a small network)."""
         assert closure is None, "FlatAdam does not take a closure"
-        self.inner.step()
+        state = self.inner.state.get(self.flat.param)
+        group = self.param_groups[0]
+        if not state or not self.inner.defaults["fused"] or isinstance(group["lr"], torch.Tensor):
+            self.inner.step()
+            return
+        step = state["step"]
+        step.add_(1)
+        torch._fused_adam_(
+            [self.flat.param], [self.flat.grad], [state["exp_avg"]], [state["exp_avg_sq"]], [], [step],
+            amsgrad=False, lr=group["lr"], beta1=group["betas"][0], beta2=group["betas"][1],
+            weight_decay=group["weight_decay"], eps=group["eps"], maximize=group["maximize"],
+        )
 
     def state_dict(self) -> dict[str, Any]:
         return self.inner.state_dict()
