@@ -269,3 +269,66 @@ def test_stats_and_views_over_several_tensors() -> None:
     opt._check_views()
     opt.zero_grad()
     assert all(p.grad is not None and not p.grad.any() for p in model.parameters())
+
+
+@pytest.mark.parametrize("reorth", ["gram", "auto"])
+def test_float32_window_keeps_applied_directions_orthogonal(reorth: str) -> None:
+    """The float32 window (``ogd.dtype``) on the hard stream above, where the projection removes
+    ~99.9% of each gradient: one float32 pass leaves |cos| ~5e-5, so a second pass is taken
+    ("gram": only there; "auto": DGKS) and every applied direction stays within |cos| < 1e-5."""
+    gen = torch.Generator().manual_seed(11)
+    basis = torch.randn(5, 500, generator=gen)
+    p = nn.Parameter(torch.zeros(500))
+    opt = SlidingWindowOGD([p], window=5, lr=0.1, reorth=reorth, dtype=torch.float32)  # type: ignore[arg-type]
+    assert opt.directions().dtype == torch.float32
+    worst, passes = 0.0, 0
+    for _ in range(150):
+        window = opt.directions()
+        opt.zero_grad()
+        p.grad.copy_(torch.randn(5, generator=gen) @ basis + 1e-3 * torch.randn(500, generator=gen))
+        opt.step()
+        passes = max(passes, opt._last_passes)
+        for d in window:
+            worst = max(worst, abs(float(_cos(p.grad, d))))
+    assert 0 < worst < 1e-5 and passes == 2
+
+
+def test_float32_window_on_an_mlp_stream_needs_one_pass() -> None:
+    model = _mlp()
+    opt = SlidingWindowOGD(model.parameters(), window=5, lr=0.05, dtype=torch.float32)
+    gen = torch.Generator().manual_seed(1)
+    worst, passes = 0.0, 0
+    for _ in range(50):
+        _backward(model, opt, gen)
+        window = opt.directions()
+        opt.step()
+        passes = max(passes, opt._last_passes)
+        for d in window:
+            worst = max(worst, abs(float(_cos(_flat_grad(model), d))))
+    assert worst < 1e-5 and passes == 1
+
+
+def test_float32_window_loads_a_float64_state() -> None:
+    gen = torch.Generator().manual_seed(3)
+    p64, p32 = nn.Parameter(torch.zeros(50)), nn.Parameter(torch.zeros(50))
+    a = SlidingWindowOGD([p64], window=3, lr=0.1)
+    for _ in range(4):
+        p64.grad.copy_(torch.randn(50, generator=gen))
+        a.step()
+    b = SlidingWindowOGD([p32], window=3, lr=0.1, dtype=torch.float32)
+    b.load_state_dict(a.state_dict())
+    torch.testing.assert_close(b.directions(), a.directions().float())
+    with pytest.raises(ValueError, match="dtype must be"):
+        SlidingWindowOGD([nn.Parameter(torch.zeros(3))], dtype=torch.float16)
+
+
+def test_ogd_dtype_setting_and_runs_saved_before_it() -> None:
+    from nsrl.agents.tde_ogd import OGDConfig, ogd_optimizer
+    from nsrl.errors import UsageError
+    from nsrl.experiments.config import fill_added_keys
+
+    with pytest.raises(UsageError, match="ogd.dtype must be float32|float64"):
+        OGDConfig(dtype="float16")
+    opt = ogd_optimizer(OGDConfig())(nn.Linear(3, 2).parameters(), 1e-3)
+    assert opt.directions().dtype == torch.float32
+    assert fill_added_keys({"ogd": {"window": 10}})["ogd"]["dtype"] == "float64"

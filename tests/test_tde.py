@@ -569,3 +569,13 @@ def test_probe_scores_a_filter_and_a_changing_stream(toy_fit) -> None:
     assert result["r2_v_filtered"] >= result["r2_v"] - 0.01, result
     assert result["changing"]["task_changes"] > 50 and -1.0 < result["r2_v_changing"] <= 1.0
     assert "r2_v_filtered_changing" in result and result["filter"]["window"] == 4
+
+
+@pytest.mark.parametrize("split", [True, False])
+def test_encoder_v_alone_equals_the_full_encoder(split: bool) -> None:
+    from nsrl.tde.networks import Encoder
+
+    torch.manual_seed(0)
+    enc = Encoder(7, u_dim=3, v_dim=2, layers=(8,), split=split)
+    x = torch.randn(5, 7)
+    assert torch.equal(enc.v(x), enc(x)[1])

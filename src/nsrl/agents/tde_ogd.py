@@ -19,7 +19,7 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -55,6 +55,13 @@ class OGDConfig:
     reorth: str = "gram"
     """How round-off is kept from compounding in the window: ``gram`` (default), ``auto``,
     ``always`` or ``never`` (see :class:`nsrl.optim.SlidingWindowOGD`)."""
+    dtype: str = "float32"
+    """The window's precision: ``float32`` (default; half the memory traffic of OGD, which reads
+    the window twice per step) or ``float64``. Either keeps applied directions orthogonal to the
+    window to |cos| < 1e-5 (docs/ogd.md#precision)."""
+
+    ADDED_KEYS: ClassVar[dict[str, Any]] = {"dtype": "float64"}
+    """What runs saved before these keys existed were made with (read when they resume)."""
 
     def __post_init__(self) -> None:
         if self.window < 0:
@@ -63,6 +70,8 @@ class OGDConfig:
             raise UsageError(f"ogd.mode must be adam|plain, got {self.mode!r}")
         if self.reorth not in ("gram", "auto", "always", "never"):
             raise UsageError(f"ogd.reorth must be gram|auto|always|never, got {self.reorth!r}")
+        if self.dtype not in ("float32", "float64"):
+            raise UsageError(f"ogd.dtype must be float32|float64, got {self.dtype!r}")
 
 
 @dataclass
@@ -130,7 +139,8 @@ def ogd_optimizer(cfg: OGDConfig) -> OptimizerFactory:
     def make(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:
         base = FlatAdam if cfg.mode == "adam" else None
         return SlidingWindowOGD(
-            params, window=cfg.window, lr=cfg.lr or lr, base=base, reorth=cfg.reorth  # type: ignore[arg-type]
+            params, window=cfg.window, lr=cfg.lr or lr, base=base, reorth=cfg.reorth,  # type: ignore[arg-type]
+            dtype=getattr(torch, cfg.dtype),
         )
 
     return make

@@ -102,6 +102,10 @@ class SlidingWindowOGD(torch.optim.Optimizer):
             eq. 13); see the module notes.
     """
 
+    F32_SECOND_PASS_RATIO = 30.0
+    """float32 window, ``reorth="gram"``: a second projection where ``||g|| / ||lambda||`` exceeds
+    this (round-off ``~6e-8 * ||g||`` could then tilt ``lambda`` by more than ~1e-6 rad)."""
+
     def __init__(
         self,
         params: Iterable[nn.Parameter],
@@ -111,6 +115,7 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         base_kwargs: dict[str, Any] | None = None,
         eps: float = 1e-6,
         reorth: Literal["gram", "auto", "always", "never"] = "gram",
+        dtype: torch.dtype = torch.float64,
     ) -> None:
         if window < 0:
             raise ValueError(f"window must be >= 0, got {window}")
@@ -120,6 +125,9 @@ class SlidingWindowOGD(torch.optim.Optimizer):
             raise ValueError(f"reorth must be 'gram', 'auto', 'always' or 'never', got {reorth!r}")
         if base is None and base_kwargs:
             raise ValueError("base_kwargs given without a base optimizer")
+        if dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
+        self.dtype = dtype
         flat = FlatParams(params)
         super().__init__(flat.params, {"lr": lr})
         self.window = int(window)
@@ -141,7 +149,7 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         n, like = len(self.flat), self.flat.data
         f64 = {"dtype": torch.float64, "device": like.device}
         # Rows 0..N-1: the window (ring buffer); row N: scratch slot for skipped directions.
-        self._dirs = torch.zeros(self.window + 1, n, **f64)
+        self._dirs = torch.zeros(self.window + 1, n, dtype=dtype, device=like.device)
         # 1 / (l.l) per row; 0 for empty rows and the scratch row, so they project nothing.
         self._inv_sq = torch.zeros(self.window + 1, **f64)
         self._ptr = torch.zeros((), dtype=torch.int64, device=like.device)  # next slot to write
@@ -150,7 +158,8 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         # slot whose row is not yet measured (the scratch row N when there is none).
         self._gram = torch.zeros(self.window + 1, self.window + 1, **f64)
         self._pending = torch.full((), self.window, dtype=torch.int64, device=like.device)
-        self._pair = torch.zeros(2, n, **f64)  # [g; the pending direction] (see _project_gram)
+        # [g; the pending direction] (see _project_gram)
+        self._pair = torch.zeros(2, n, dtype=dtype, device=like.device)
         self._eps_sq = self.eps**2
         zero = torch.zeros((), **f64)
         self._last: tuple[torch.Tensor, torch.Tensor, torch.Tensor] = (
@@ -185,19 +194,29 @@ class SlidingWindowOGD(torch.optim.Optimizer):
             if self.reorth == "gram":
                 g64, lam = self._project_gram(g)
             else:
-                g64 = g.to(torch.float64)  # no copy if already float64; only read below
+                g64 = g.to(self.dtype)  # no copy if already of the window's dtype; only read below
                 # Eq. 13: c_l = g.l / l.l for every row at once, then lambda = g - sum_l c_l l.
                 coef = torch.mv(self._dirs, g64).mul_(self._inv_sq)
                 lam = torch.addmv(g64, self._dirs.t(), coef, alpha=-1.0)
-            g_sq = torch.dot(g64, g64)
-            lam_sq = torch.dot(lam, lam)
+            g_sq = torch.dot(g64, g64).to(torch.float64)
+            lam_sq = torch.dot(lam, lam).to(torch.float64)
             passes = 1
+            if self.reorth == "gram" and self.dtype == torch.float32 and bool(
+                lam_sq * self.F32_SECOND_PASS_RATIO**2 < g_sq
+            ):
+                # float32 round-off in lambda = g - G^T c is about u ||g||: where the projection
+                # removed nearly all of g it is large against ||lambda||, so project lambda again.
+                b = torch.mv(self._dirs, lam).to(torch.float64).mul_(self._scale)
+                coef = torch.linalg.solve(self._system, b).mul_(self._scale).to(self.dtype)
+                lam.addmv_(self._dirs.t(), coef, alpha=-1.0)
+                lam_sq = torch.dot(lam, lam).to(torch.float64)
+                passes = 2
             if self.reorth == "always" or (self.reorth == "auto" and bool(lam_sq < 0.5 * g_sq)):
                 # "Twice is enough": the same projection applied to lambda removes what round-off
                 # and the window's residual non-orthogonality left along the window.
                 coef = torch.mv(self._dirs, lam).mul_(self._inv_sq)
                 lam.addmv_(self._dirs.t(), coef, alpha=-1.0)
-                lam_sq = torch.dot(lam, lam)
+                lam_sq = torch.dot(lam, lam).to(torch.float64)
                 passes = 2
             keep = lam_sq > g_sq * self._eps_sq  # False for g = 0 and for NaN/inf
             lam.masked_fill_(~keep, 0.0)
@@ -340,13 +359,14 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         dirs, gram, pending, pair = self._dirs, self._gram, self._pending.view(1), self._pair
         pair[0].copy_(g)
         active = (self._inv_sq > 0).to(torch.float64)  # window rows; 0 for empty and scratch rows
-        both = torch.mm(pair, dirs.t())
+        both = torch.mm(pair, dirs.t()).to(torch.float64)
         row = both[1].mul_(active).mul_(active.index_select(0, pending))
         gram.index_copy_(0, pending, row.view(1, -1))
         gram.index_copy_(1, pending, row.view(-1, 1))
         scale = torch.where(active > 0, gram.diagonal().clamp_min(1e-300).rsqrt(), 0.0)
         system = gram * scale.view(-1, 1) * scale.view(1, -1) + torch.diag(1.0 - active)
-        coef = torch.linalg.solve(system, both[0].mul_(scale)).mul_(scale)
+        coef = torch.linalg.solve(system, both[0].mul_(scale)).mul_(scale).to(self.dtype)
+        self._system, self._scale = system, scale  # for a second pass (float32 window)
         return pair[0], torch.addmv(pair[0], dirs.t(), coef, alpha=-1.0, out=pair[1])
 
     def _check_views(self) -> None:

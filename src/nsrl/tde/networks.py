@@ -135,6 +135,10 @@ class Encoder(nn.Module):
         out = self.net(x_BT)
         return out[:, : self.u_dim], out[:, self.u_dim :]
 
+    def v(self, x_BT: torch.Tensor) -> torch.Tensor:
+        """``forward(x)[1]``; with split trunks, without evaluating ``u``'s."""
+        return self.net_v(x_BT) if self.split else self(x_BT)[1]
+
 
 class Decoder(nn.Module):
     """``dec(u, v) -> tau`` (normalised); ``dec(u, 0)`` is the time-invariant reconstruction of eq. 7."""
@@ -237,7 +241,7 @@ class TDEModel(nn.Module):
     def infer_v(self, s: Any, a: Any, r: float, s2: Any) -> np.ndarray:
         """``v`` of ONE transition ``(s, a, r, s')``, shape ``(v_dim,)`` float32 (for online use)."""
         tau_1T = torch.from_numpy(self.transition(s, a, r, s2))[None]
-        return self.encode(tau_1T)[1][0].numpy().astype(np.float32)
+        return self.encoder.v(self.normalizer(tau_1T))[0].numpy().astype(np.float32)
 
     # -- files ----------------------------------------------------------------------------------
     def save(self, path: str | Path, extra: dict[str, Any] | None = None) -> Path:
