@@ -18,8 +18,6 @@ stay float32.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 import torch
@@ -42,17 +40,21 @@ def native_bf16() -> bool:
     return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
-@contextmanager
-def _matmul_bf16(on: bool) -> Iterator[None]:
-    if not on:
-        yield
-        return
-    before = _MKLDNN.fp32_precision
-    _MKLDNN.fp32_precision = "bf16"
-    try:
-        yield
-    finally:
-        _MKLDNN.fp32_precision = before
+class _Precision:
+    """Sets oneDNN's fp32 matmul precision per layer (plain attribute writes: a context manager per
+    matmul cost ~0.3 ms per update) and restores the caller's setting however the pass ends."""
+
+    def __init__(self) -> None:
+        self.before = _MKLDNN.fp32_precision
+
+    def set(self, bf16: bool) -> None:
+        _MKLDNN.fp32_precision = "bf16" if bf16 else self.before
+
+    def __enter__(self) -> _Precision:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        _MKLDNN.fp32_precision = self.before
 
 
 class MLPPass:
@@ -82,11 +84,12 @@ class MLPPass:
         h = x.expand(self.n, *x.shape) if self.ensemble and x.dim() == 2 else x
         inputs = []
         last = len(self.layers) - 1
-        for i, (w, b) in enumerate(self.layers):
-            inputs.append(h)
-            with _matmul_bf16(self.low[i]):
+        with _Precision() as prec:
+            for i, (w, b) in enumerate(self.layers):
+                inputs.append(h)
+                prec.set(self.low[i])
                 z = torch.baddbmm(b, h, w) if self.ensemble else torch.addmm(b, h, w.t())
-            h = z.clamp_min_(0.0) if i < last else z
+                h = z.clamp_min_(0.0) if i < last else z
         self._inputs = inputs if save else []
         return h
 
@@ -96,10 +99,11 @@ class MLPPass:
         """``g = dL/d(output)``; fills the weights' ``.grad`` (overwriting) when ``weight_grads``."""
         inputs = self._inputs
         assert inputs, "forward(save=True) first"
-        for i in range(len(self.layers) - 1, -1, -1):
-            w, b = self.layers[i]
-            x = inputs[i]
-            with _matmul_bf16(self.low[i]):
+        with _Precision() as prec:
+            for i in range(len(self.layers) - 1, -1, -1):
+                w, b = self.layers[i]
+                x = inputs[i]
+                prec.set(self.low[i])
                 if weight_grads:
                     assert w.grad is not None and b.grad is not None
                     if self.ensemble:
@@ -111,8 +115,8 @@ class MLPPass:
                 if i == 0 and not input_grad:
                     break
                 g = torch.bmm(g, w.transpose(1, 2)) if self.ensemble else torch.mm(g, w)
-            if i > 0:
-                g = _threshold_backward(g, x, 0.0)  # x = ReLU output of layer i-1
+                if i > 0:
+                    g = _threshold_backward(g, x, 0.0)  # x = ReLU output of layer i-1
         self._inputs = []
         if not input_grad:
             return None
