@@ -25,7 +25,10 @@ low-dimensional subspace (plausible for consecutive RL minibatches) one pass dri
 near 1 in float32 *and* in float64 (float64 only delays it; see tests/test_ogd.py).
 Two measures, both leaving exact-arithmetic eq. 13 unchanged:
 
-* the window and the projection are float64 (``u ~ 1e-16`` instead of ``6e-8``);
+* the window and the projection can be float64 (``dtype``, this class's default; ``u ~ 1e-16``
+  instead of ``6e-8``). A float32 window (the TDE agents' default, ``ogd.dtype``) halves the
+  memory traffic; with "gram" it takes a second projection where ``||g|| / ||lambda||`` exceeds
+  ``F32_SECOND_PASS_RATIO`` (one float32 pass leaves a cosine of about ``u ||g|| / ||lambda||``);
 * the projection's coefficients come from the window's Gram matrix ``M = G G^T`` (``reorth="gram"``,
   the default): ``c = M^{-1} G g`` instead of ``c_l = g.l / l.l``. For an orthogonal window ``M`` is
   diagonal and the two agree (eq. 13); where round-off has left the window slightly non-orthogonal,
@@ -43,13 +46,13 @@ Two measures, both leaving exact-arithmetic eq. 13 unchanged:
   (as in SAC: docs/ogd.md), "auto" takes the second pass on most steps, four reads of the window
   instead of two; "gram" gives the same orthogonality at the cost of one pass.
 
-The float64 ``lambda`` is what is enqueued; its float32 rounding is what lands in the parameters (a
+The window-precision ``lambda`` is what is enqueued; its float32 rounding is what lands in the parameters (a
 relative perturbation of ~6e-8 per step that does not accumulate, because the window keeps the
 float64 copy). Directions with ``||lambda|| <= eps * ||g||`` are round-off (``g`` already in the
 window span, e.g. the same gradient twice) or come from a zero/non-finite gradient: they are
 zeroed and not enqueued, so no projection ever divides by ~0 and the window never holds noise.
 
-Cost. The window is a preallocated ``(N + 1, P)`` float64 ring buffer (the extra row is a scratch
+Cost. The window is a preallocated ``(N + 1, P)`` ring buffer (the extra row is a scratch
 slot that skipped directions are written to, so the skip needs no data-dependent branch; "gram" and
 "never" read nothing back to the host, "auto" reads one scalar per step); one read of the window is
 a matrix-vector product, O(N * P).
