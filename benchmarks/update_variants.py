@@ -1,7 +1,8 @@
 """SAC gradient updates per second under implementation variants (the update alone, no env).
 
-Measures the choices docs/performance.md discusses: per-tensor Adam vs nsrl's flat-buffer Adam, fp32 vs
-bf16-inside-matmul precision, the two-thread ``parallel_update``, and ``torch.compile``.
+Measures the choices docs/performance.md discusses: the fused update (hand-written backward) with
+bf16 or fp32 hidden matmuls against autograd, per-tensor Adam vs nsrl's flat-buffer Adam, torch's
+global ``matmul_precision=medium``, the two-thread ``parallel_update``, and ``torch.compile``.
 Variants are interleaved round by round; medians are printed.
 
     python benchmarks/update_variants.py                 # 1 thread, Pendulum-sized inputs
@@ -26,10 +27,21 @@ def torch_adam(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimiz
     return torch.optim.Adam(params, lr=lr, fused=True)
 
 
-def make(variant: str, obs_dim: int, act_dim: int) -> SACLearner:
+VARIANTS = {  # label: (SACConfig fields, torch.optim.Adam instead of FlatAdam, global precision)
+    "fused, bf16 hidden matmuls (default)": ({"matmul": "bf16"}, False, "highest"),
+    "fused, fp32": ({"matmul": "fp32"}, False, "highest"),
+    "autograd, fp32 (before)": ({"update": "autograd"}, False, "highest"),
+    "autograd, torch.optim.Adam(fused=True)": ({"update": "autograd"}, True, "highest"),
+    "autograd, matmul_precision=medium": ({"update": "autograd"}, False, "medium"),
+    "parallel_update (autograd, 2 cores)": ({"parallel_update": True}, False, "highest"),
+}
+COMPILE = {"torch.compile (autograd)": ({"compile": True}, False, "highest")}
+
+
+def make(fields: dict, torch_optim: bool, obs_dim: int, act_dim: int) -> SACLearner:
     torch.manual_seed(0)
-    cfg = SACConfig(parallel_update=variant == "parallel_update", compile=variant == "compile")
-    if variant == "torch_fused_adam":
+    cfg = SACConfig(**fields)
+    if torch_optim:
         return SACLearner(obs_dim, act_dim, cfg, make_optimizer=torch_adam)
     return SACLearner(obs_dim, act_dim, cfg)
 
@@ -56,25 +68,21 @@ def main() -> None:
     b = 256
     batch = Batch(torch.randn(b, args.obs_dim), torch.rand(b, args.act_dim) * 2 - 1, torch.randn(b),
                   torch.randn(b, args.obs_dim), torch.zeros(b))
-    variants = [("default (flat Adam, fp32)", "default", "highest"),
-                ("torch.optim.Adam(fused=True)", "torch_fused_adam", "highest"),
-                ("matmul_precision=medium", "default", "medium"),
-                ("parallel_update", "parallel_update", "highest")]
-    if args.compile:
-        variants.append(("torch.compile", "compile", "highest"))
+    variants = {**VARIANTS, **(COMPILE if args.compile else {})}
     learners = {}
-    for label, variant, precision in variants:
-        learners[label] = make(variant, args.obs_dim, args.act_dim)
+    for label, (fields, torch_optim, precision) in variants.items():
+        learners[label] = make(fields, torch_optim, args.obs_dim, args.act_dim)
         t0 = time.perf_counter()
         rate(learners[label], batch, 10, precision)  # warm-up (and compile)
         print(f"warm-up {label}: {time.perf_counter() - t0:.1f}s", flush=True)
-    results: dict[str, list[float]] = {label: [] for label, _, _ in variants}
+    results: dict[str, list[float]] = {label: [] for label in variants}
     for _ in range(args.rounds):
-        for label, _, precision in variants:
+        for label, (_, _, precision) in variants.items():
             results[label].append(rate(learners[label], batch, args.updates, precision))
-    print(f"{'variant':32} {'updates/s':>9}  rounds   ({args.threads} thread(s))")
+    torch.set_float32_matmul_precision("highest")
+    print(f"{'variant':40} {'updates/s':>9}  rounds   ({args.threads} thread(s))")
     for label, runs in results.items():
-        print(f"{label:32} {statistics.median(runs):>9.1f}  " + " ".join(f"{r:.1f}" for r in runs))
+        print(f"{label:40} {statistics.median(runs):>9.1f}  " + " ".join(f"{r:.1f}" for r in runs))
 
 
 if __name__ == "__main__":

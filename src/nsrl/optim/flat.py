@@ -88,7 +88,8 @@ class FlatAdam(torch.optim.Optimizer):
         assert closure is None, "FlatAdam does not take a closure"
         state = self.inner.state.get(self.flat.param)
         group = self.param_groups[0]
-        if not state or not self.inner.defaults["fused"] or isinstance(group["lr"], torch.Tensor):
+        if (not state or not self.inner.defaults["fused"] or isinstance(group["lr"], torch.Tensor)
+                or torch.compiler.is_compiling()):
             self.inner.step()
             return
         step = state["step"]
