@@ -46,9 +46,9 @@ Two measures, both leaving exact-arithmetic eq. 13 unchanged:
   (as in SAC: docs/ogd.md), "auto" takes the second pass on most steps, four reads of the window
   instead of two; "gram" gives the same orthogonality at the cost of one pass.
 
-The window-precision ``lambda`` is what is enqueued; its float32 rounding is what lands in the parameters (a
-relative perturbation of ~6e-8 per step that does not accumulate, because the window keeps the
-float64 copy). Directions with ``||lambda|| <= eps * ||g||`` are round-off (``g`` already in the
+The window's ``lambda`` is what is enqueued; its float32 rounding is what lands in the parameters
+(with a float64 window, a relative perturbation of ~6e-8 per step that does not accumulate,
+because the window keeps the float64 copy). Directions with ``||lambda|| <= eps * ||g||`` are round-off (``g`` already in the
 window span, e.g. the same gradient twice) or come from a zero/non-finite gradient: they are
 zeroed and not enqueued, so no projection ever divides by ~0 and the window never holds noise.
 
