@@ -327,7 +327,7 @@ def test_ogd_dtype_setting_and_runs_saved_before_it() -> None:
     from nsrl.errors import UsageError
     from nsrl.experiments.config import fill_added_keys
 
-    with pytest.raises(UsageError, match="ogd.dtype must be float32"):
+    with pytest.raises(UsageError, match=r"ogd\.dtype must be float32"):
         OGDConfig(dtype="float16")
     opt = ogd_optimizer(OGDConfig())(nn.Linear(3, 2).parameters(), 1e-3)
     assert opt.directions().dtype == torch.float32
