@@ -50,7 +50,8 @@ The window's ``lambda`` is what is enqueued; its float32 rounding is what lands 
 (with a float64 window, a relative perturbation of ~6e-8 per step that does not accumulate,
 because the window keeps the float64 copy). Directions with ``||lambda|| <= eps * ||g||`` are
 round-off (``g`` already in the window span, e.g. the same gradient twice) or come from a
-zero/non-finite gradient: they are zeroed and not enqueued, so no projection ever divides by ~0 and the window never holds noise.
+zero/non-finite gradient: they are zeroed and not enqueued, so no projection ever divides by ~0
+and the window never holds noise.
 
 Cost. The window is a preallocated ``(N + 1, P)`` ring buffer (the extra row is a scratch
 slot that skipped directions are written to, so the skip needs no data-dependent branch; "gram" and
