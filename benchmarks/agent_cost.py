@@ -11,18 +11,22 @@ the work done, and it stays meaningful on a machine that other jobs share.
     python benchmarks/agent_cost.py                          # Nav2D, sac vs tde-ogd, 1 thread
     python benchmarks/agent_cost.py --agents sac tde tde-ogd --clock cpu
     python benchmarks/agent_cost.py --agents sac lilac slac lstm-sac     # the baselines
+    python benchmarks/agent_cost.py --agents sac tde-ogd tde-ogd@ogd.dtype=float64
+
+An agent may carry settings after ``@`` (``NAME@SECTION.KEY=VALUE,...``), as ``--set`` gives them.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+import tomllib
 
 import torch
 from common import train_steps
 
 from nsrl.agents import AgentBuild, SpaceSpec, make_agent
-from nsrl.experiments.config import RunConfig
+from nsrl.experiments.config import RunConfig, from_dict, to_dict
 from nsrl.experiments.rollout import Rollout
 from nsrl.experiments.runner import env_factory
 
@@ -32,9 +36,22 @@ CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 class Stepper:
     """One agent's training rollout, resumable in chunks (the runner's loop without files/logging)."""
 
-    def __init__(self, agent_name: str, env_id: str, learning_starts: int) -> None:
+    def __init__(self, label: str, env_id: str, learning_starts: int) -> None:
         torch.manual_seed(0)
+        agent_name, _, sets = label.partition("@")
         cfg = RunConfig(agent=agent_name)
+        data = to_dict(cfg)
+        for kv in filter(None, sets.split(",")):
+            key, value = kv.split("=", 1)
+            *sections, leaf = key.split(".")
+            node = data
+            for sec in sections:
+                node = node[sec]
+            try:
+                node[leaf] = tomllib.loads(f"v = {value}")["v"]
+            except tomllib.TOMLDecodeError:
+                node[leaf] = value
+        cfg = from_dict(RunConfig, data)
         cfg.env.id = env_id
         cfg.sac.learning_starts = learning_starts
         cfg.tde.fit.tasks, cfg.tde.fit.transitions = 2, 300  # the fit's quality does not change the cost
@@ -74,10 +91,11 @@ def main() -> None:
     n = max(args.steps // args.chunk, 1) * args.chunk
     base = spent.get("sac")
     print(f"{args.env}, {args.threads} thread(s), {n} steps per agent, {args.clock} clock")
-    print(f"{'agent':10} {'ms/step':>8} {'vs sac':>7}")
+    width = max(10, *map(len, spent))
+    print(f"{'agent':{width}} {'ms/step':>8} {'vs sac':>7}")
     for name, sec in spent.items():
         ratio = f"{sec / base:.2f}x" if base else ""
-        print(f"{name:10} {sec / n * 1e3:>8.2f} {ratio:>7}", flush=True)
+        print(f"{name:{width}} {sec / n * 1e3:>8.2f} {ratio:>7}", flush=True)
 
 
 if __name__ == "__main__":
