@@ -48,8 +48,11 @@ def peer(lib: str, steps: int) -> tuple[float, float]:
     return t1 - t0, t1 - Clock.t_learn
 
 
-def nsrl_run(steps: int) -> tuple[float, float]:
-    """nsrl's ``sac`` in the runner's own loop (:class:`~nsrl.experiments.rollout.Rollout`)."""
+def nsrl_run(steps: int, variant: str = "") -> tuple[float, float]:
+    """nsrl's ``sac`` in the runner's own loop (:class:`~nsrl.experiments.rollout.Rollout`).
+
+    ``variant``: ``before`` = the autograd update in fp32 (nsrl before issue 15); ``medium`` = the
+    autograd update under torch's global ``matmul_precision = "medium"``."""
     import gymnasium as gym
     import torch
 
@@ -61,7 +64,10 @@ def nsrl_run(steps: int) -> tuple[float, float]:
 
     torch.manual_seed(0)
     env = gym.make("Pendulum-v1")
-    agent = SACAgent(SpaceSpec.from_env(env), SACConfig(learning_starts=LEARNING_STARTS), 0)
+    fields = {"update": "autograd", "matmul": "fp32"} if variant in ("before", "medium") else {}
+    if variant == "medium":
+        torch.set_float32_matmul_precision("medium")
+    agent = SACAgent(SpaceSpec.from_env(env), SACConfig(learning_starts=LEARNING_STARTS, **fields), 0)
     roll = Rollout(agent, env, explore=True, learn=True)
     t0 = time.perf_counter()
     roll.reset(seed=0)
@@ -74,7 +80,7 @@ def nsrl_run(steps: int) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("lib", choices=["nsrl", "sb3", "sbx"])
+    ap.add_argument("lib", choices=["nsrl", "nsrl-before", "nsrl-medium", "sb3", "sbx"])
     ap.add_argument("--steps", type=int, default=6000)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
@@ -85,7 +91,10 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(args.threads)
-    train_s, learn_s = nsrl_run(args.steps) if args.lib == "nsrl" else peer(args.lib, args.steps)
+    if args.lib.startswith("nsrl"):
+        train_s, learn_s = nsrl_run(args.steps, args.lib.partition("-")[2])
+    else:
+        train_s, learn_s = peer(args.lib, args.steps)
     print(json.dumps({"lib": args.lib, "threads": args.threads, "train_s": round(train_s, 2),
                       "learn_s": round(learn_s, 2)}))
 

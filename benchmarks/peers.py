@@ -4,8 +4,10 @@ Each measurement is one process (``benchmarks/peer_worker.py``): Pendulum-v1, 60
 random, then one update per step), identical settings in all three libraries, pinned with
 ``taskset`` to core 0 (1 core, 1 thread) or cores 0-1 (2 cores, 2 threads). Rounds are interleaved
 (every setup once, then again), so a change in the machine's load hits all alike; medians are
-reported. ``side by side`` starts two nsrl runs at once on the two cores, each with the thread
-count a user gets by default, and reports the slower one: two runs must not collapse.
+reported. ``nsrl-before`` is nsrl's autograd fp32 update (before the fused one),
+``nsrl-medium`` the same under torch's global ``matmul_precision = "medium"``. ``side by side``
+starts two nsrl runs at once on the two cores, each with the thread count a user gets by default,
+and reports the slower one: two runs must not collapse.
 
 SBX runs in its own environment (``make bench-setup`` makes ``benchmarks/.venv-sbx``; SBX is no
 dependency of nsrl); without it, its rows say so.
@@ -82,6 +84,8 @@ def main() -> None:
                  f"{len(os.sched_getaffinity(0))}")
     libs = ["sb3", "sbx", "nsrl"] if SBX_PY.exists() else ["sb3", "nsrl"]
     setups = [(lib, c, c) for c in args.cores for lib in libs]
+    if 1 in args.cores:  # nsrl before issue 15's update, and torch's global bf16 setting on it
+        setups += [("nsrl-before", 1, 1), ("nsrl-medium", 1, 1)]
     if 2 in args.cores:
         setups.append(("side by side", 2, default_threads(2)))
     times: dict[tuple, list[float]] = {s: [] for s in setups}
