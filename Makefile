@@ -42,9 +42,9 @@ $(SBX)/.installed: benchmarks/requirements-sbx.txt
 bench: $(STAMP) bench-setup
 	$(BIN)/python benchmarks/peers.py
 	$(BIN)/python benchmarks/throughput.py
-	$(BIN)/python benchmarks/agent_cost.py
+	$(BIN)/python benchmarks/agent_cost.py --agents sac tde tde-ogd tde-ogd@ogd.dtype=float64
 	$(BIN)/python benchmarks/agent_cost.py --agents sac lilac slac lstm-sac
-	$(BIN)/python benchmarks/update_variants.py
+	$(BIN)/python benchmarks/update_variants.py --compile
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
