@@ -36,8 +36,8 @@ _LOG_STD_SCALE = 0.5 * (LOG_STD_MAX - LOG_STD_MIN)
 
 
 def native_bf16() -> bool:
-    """Whether this CPU multiplies bfloat16 natively: AMX tiles or AVX512-BF16 (oneDNN also runs
-    bf16 on plain AVX-512, emulated, which is no faster than fp32)."""
+    """Whether this CPU multiplies bfloat16 natively: AMX tiles or AVX512-BF16 (oneDNN also
+    accepts bf16 on plain AVX-512, emulated there; nsrl keeps fp32 on such CPUs)."""
     cpu = torch.cpu
     has = [getattr(cpu, f, lambda: False)() for f in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
     return bool(torch.backends.mkldnn.is_available() and any(has))
