@@ -1,8 +1,15 @@
-"""The training loop the benchmarks time: the runner's :class:`~nsrl.experiments.rollout.Rollout`."""
+"""What the benchmarks share: the training loop they time (the runner's
+:class:`~nsrl.experiments.rollout.Rollout`), the checkout's SHA and the CSV they write."""
 
 from __future__ import annotations
 
+import csv
+import subprocess
+import sys
 import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 
@@ -25,3 +32,25 @@ def timed_steps(agent: Agent, env: gym.Env, learning_starts: int, steps: int) ->
     t0 = time.perf_counter()
     train_steps(roll, steps)
     return time.perf_counter() - t0
+
+
+def git_sha() -> str:
+    """The checkout's short HEAD, or ``unknown`` outside a git checkout."""
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True, cwd=Path(__file__).resolve().parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def write_csv(path: Path, rows: list[dict[str, Any]], **meta: Any) -> None:
+    """``rows`` as CSV under a ``# date=.. git=.. KEY=VALUE.. command=..`` line, and say so."""
+    meta = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "git": git_sha(), **meta,
+            "command": " ".join(["python", *sys.argv])}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        f.write("# " + " ".join(f"{k}={v}" for k, v in meta.items()) + "\n")
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(f"wrote {path}")

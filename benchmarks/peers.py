@@ -19,15 +19,15 @@ dependency of nsrl); without it, its rows say so.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
 import statistics
 import subprocess
 import sys
-from datetime import UTC, datetime
 from pathlib import Path
+
+from common import git_sha, write_csv
 
 HERE = Path(__file__).resolve().parent
 WORKER = HERE / "peer_worker.py"
@@ -62,14 +62,6 @@ def default_threads(cores: int) -> int:
     from nsrl.experiments.config import TrainConfig
 
     return TrainConfig().threads or min(2, cores)
-
-
-def git_sha() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              check=True, cwd=HERE).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def main() -> None:
@@ -117,16 +109,8 @@ def main() -> None:
               f" runs took {sbs:.1f} s "
               f"(one alone on 2 cores: {med[('nsrl', 2, 2)]:.1f} s, on 1 core: "
               f"{med.get(('nsrl', 1, 1), float('nan')):.1f} s)")
-    args.csv.parent.mkdir(parents=True, exist_ok=True)
-    with open(args.csv, "w", newline="") as f:
-        meta = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "git": git_sha(),
-                "cpu": platform.processor() or platform.machine(), "steps": args.steps,
-                "rounds": args.rounds, "command": " ".join(["python", *sys.argv])}
-        f.write("# " + " ".join(f"{k}={v}" for k, v in meta.items()) + "\n")
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    print(f"wrote {args.csv}")
+    write_csv(args.csv, rows, cpu=platform.processor() or platform.machine(), steps=args.steps,
+              rounds=args.rounds)
 
 
 if __name__ == "__main__":

@@ -12,18 +12,14 @@ repeat, so a noisy neighbour on the machine slows both alike; the median is repo
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import platform
 import statistics
-import subprocess
-import sys
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
-from common import timed_steps
+from common import git_sha, timed_steps, write_csv
 
 import nsrl
 from nsrl.agents import SACAgent, SACConfig, SpaceSpec
@@ -71,14 +67,6 @@ def sb3_sps(env_id: str, steps: int, threads: int) -> float:
     return steps / (time.perf_counter() - Clock.t0)
 
 
-def git_sha() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--envs", nargs="+", default=["Pendulum-v1", "nsrl/Nav2D-v0"])
@@ -123,16 +111,7 @@ def main() -> None:
                   f"sb3 {best['sb3']:.1f} = {ratio:.2f}x")
             rows.append({"env": env_id, "setup": f"ratio, best within {cores} core(s)", "threads": "",
                          "cores": cores, "steps_per_s": round(ratio, 2), "runs": ""})
-    args.csv.parent.mkdir(parents=True, exist_ok=True)
-    with open(args.csv, "w", newline="") as f:
-        meta = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "git": git_sha(),
-                "torch": torch.__version__, "precision": args.precision, "steps": args.steps,
-                "command": " ".join(["python", *sys.argv])}
-        f.write("# " + " ".join(f"{k}={v}" for k, v in meta.items()) + "\n")
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    print(f"wrote {args.csv}")
+    write_csv(args.csv, rows, torch=torch.__version__, precision=args.precision, steps=args.steps)
 
 
 if __name__ == "__main__":
