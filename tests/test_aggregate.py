@@ -92,3 +92,21 @@ def test_cli_json_and_tidy_csv_and_errors(tmp_path):
     with pytest.raises(UsageError, match="holds no runs"):
         aggregate(tmp_path / "none")
     assert parse_window(None) is None and parse_window("10:20") == (10, 20)
+
+
+def test_runs_reached_through_links_count_once(tmp_path):
+    """A folder of symbolic links to chosen runs aggregates just those; a link cycle ends."""
+    for seed in range(3):
+        fake_run(tmp_path / "all" / f"sac-s{seed}", "sac", seed, [-9, 1.0 + seed, 1.0 + seed])
+    picked = tmp_path / "picked"
+    picked.mkdir()
+    for seed in (0, 2):
+        (picked / f"sac-s{seed}").symlink_to(tmp_path / "all" / f"sac-s{seed}", target_is_directory=True)
+    (picked / "loop").symlink_to(picked, target_is_directory=True)
+    (group,) = aggregate(picked)["groups"]
+    assert group["n"] == 2 and group["seeds"] == [0, 2]
+    assert group["mean"] == pytest.approx(2.0)
+    # Linked beside the real runs, each run still counts once.
+    (tmp_path / "all" / "again").symlink_to(tmp_path / "all" / "sac-s1", target_is_directory=True)
+    (group,) = aggregate(tmp_path / "all")["groups"]
+    assert group["n"] == 3 and sorted(group["seeds"]) == [0, 1, 2]

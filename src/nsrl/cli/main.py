@@ -83,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--address", help="a Ray cluster's address (--backend ray)")
 
     ag = sub.add_parser("aggregate", help="scores per group of runs with 95%% intervals; a tidy CSV")
-    ag.add_argument("dir", type=Path, help="a folder holding run folders (at any depth)")
+    ag.add_argument("dir", type=Path,
+                    help="a folder holding run folders (at any depth; links to folders are followed)")
     ag.add_argument("--window", metavar="LO:HI", help="score steps in (LO, HI] (default: the last third)")
     ag.add_argument("--json", action="store_true", help="print JSON instead of a table")
     ag.add_argument("--paired", metavar="A:B", help="per-seed differences of agent B over agent A")

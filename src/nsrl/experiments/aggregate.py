@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -29,10 +30,24 @@ BOOTSTRAP_REPS = 5000
 
 
 def find_runs(root: Path) -> list[Path]:
-    """Run folders under ``root`` (``root`` itself included): a ``config.toml`` and a ``metrics.csv``."""
+    """Run folders under ``root`` (``root`` itself included): a ``config.toml`` and a ``metrics.csv``.
+
+    Symbolic links to folders are followed, so a folder of links to chosen runs aggregates just
+    those; a folder reached twice (a link to a run beside the run, a link cycle) counts once.
+    """
     if not root.is_dir():
         raise UsageError(f"folder {str(root)!r} not found")
-    runs = [p.parent for p in sorted(root.rglob("config.toml")) if (p.parent / "metrics.csv").is_file()]
+    runs, seen = [], set()
+    for here, subdirs, files in os.walk(root, followlinks=True):
+        real = os.path.realpath(here)
+        if real in seen:
+            subdirs[:] = []
+            continue
+        seen.add(real)
+        subdirs.sort()  # of two names for one folder, the one walked first counts
+        if "config.toml" in files and "metrics.csv" in files:
+            runs.append(Path(here))
+    runs.sort(key=lambda run: run / "config.toml")
     if not runs:
         raise UsageError(f"{root} holds no runs (folders with config.toml and metrics.csv)")
     return runs
