@@ -49,6 +49,8 @@ def test_groups_scores_and_paired_differences(tmp_path):
     (pair,) = [p for p in res["paired"] if p["env.uncertainty"] == "high"]
     assert pair["n"] == 3 and pair["train"]["diff_mean"] == pytest.approx(np.mean([2.0, 1.0, 4.0]))
     assert pair["train"]["gain_pct"] == pytest.approx(100 * (10 / 3 - 1) / 1)
+    assert pair["train"]["diffs"] == pytest.approx([2.0, 1.0, 4.0]) and pair["seeds"] == [0, 1, 2]
+    assert sac["scores"] == pytest.approx([1.0, 2.0, 0.0]) and sac["seeds"] == [0, 1, 2]
     # A run still going (its latest checkpoint before the target) is found but not scored.
     (tmp_path / "sac-s2" / "checkpoints").mkdir()
     (tmp_path / "sac-s2" / "checkpoints" / "step_0000000200.pt").write_bytes(b"")

@@ -170,6 +170,7 @@ def aggregate(root: Path, window: tuple[int, int] | None = None,
         scored = [i for i in items if not math.isnan(i["train"])]  # a run not yet in its window has none
         out_groups.append({
             **values, "n": len(scored), "runs": len(items), "seeds": [i["seed"] for i in scored],
+            "scores": [i["train"] for i in scored],  # per seed, in the order of "seeds"
             **summary([i["train"] for i in items]),
             "eval": summary([i["eval"] for i in items]),
         })
@@ -216,7 +217,8 @@ def paired_differences(per_run: list[dict[str, Any]], keys: list[str], pair: tup
             base = float(np.mean([a[s][metric] for s in seeds]))
             se = float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.nan
             row[metric] = {"diff_mean": float(d.mean()), "diff_se": se, "ci95": bootstrap_ci(d, np.mean),
-                           "gain_pct": float(100 * d.mean() / abs(base)) if base else math.nan}
+                           "gain_pct": float(100 * d.mean() / abs(base)) if base else math.nan,
+                           "diffs": d.tolist()}  # per seed, in the order of "seeds"
         out.append(row)
     if not out:
         raise UsageError(f"--paired {a_name}:{b_name}: no seed has a finished run of both agents")
