@@ -203,6 +203,20 @@ def test_verdicts_where_the_base_holds_0_and_for_no_significant_degradation():
     assert verdict(none, {"pct_ci": [-5.0, 5.0], "min_seeds": 3}) == "no drop detected (n=3 seeds)"
     assert verdict(none, {"pct_ci": [-9.0, -5.0]}) == "a gain (no degradation)"
     assert verdict(Claim("t", None, "-", 1, ()), {"pct_ci": [1.0, 2.0]}) == "above 0"
+    reference = Claim("t", None, "-", -1, ())  # a bound's drop, beside the paper's agents'
+    assert verdict(reference, {"pct_ci": [1.0, 2.0]}) == "a drop"
+    assert verdict(reference, {"pct_ci": [-2.0, -1.0]}) == "a gain (the score rises)"
+    assert verdict(reference, {"pct_ci": [-2.0, 1.0]}) == "interval includes 0"
+
+
+@pytest.mark.parametrize("fig", ["fig4", "fig8"])
+def test_the_condition_figures_show_the_bounds_drops_beside_the_papers_agents(fig):
+    claims = FIGURES[fig].claims
+    for agent in ("sac", "oracle"):
+        mine = [c for c in claims if c.text.startswith(f"`{agent}` (reference)")]
+        assert len(mine) == 2 and all(c.paper is None and c.sign == -1 for c in mine)
+    assert [c.paper for c in claims if "reference" not in c.text] == [
+        {"fig4": 17.3, "fig8": 8.6}[fig], {"fig4": 62.1, "fig8": 12.28}[fig], 0.0, 0.0]
 
 
 def test_figures_are_written_as_their_runs_end_and_a_failed_run_is_listed(tmp_path, monkeypatch):

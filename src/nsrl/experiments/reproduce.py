@@ -112,16 +112,25 @@ def drop(text: str, paper: float | None, agent: str, key: str, lo: str, hi: str,
                        for c in cells))
 
 
+#: The bounds whose drops are shown beside the paper's agents': how much the env itself gets harder.
+REFERENCE_AGENTS = ("sac", "oracle")
+
+
 def _grid_claims(panel: str, unc_drops: dict[str, float]) -> tuple[Claim, ...]:
+    """The paper's drops for its agents, then the same drops of ``sac`` and ``oracle`` (no paper value):
+    an agent's drop means robustness only beside what the change of condition does to the bounds."""
+    agents: dict[str, float | None] = {**unc_drops, **dict.fromkeys(REFERENCE_AGENTS)}
     claims = []
-    for agent, paper in unc_drops.items():
-        claims.append(drop(f"`{agent}`: drop from low to high task uncertainty, mean over low and high"
+    for agent, paper in agents.items():
+        ref = "" if agent in unc_drops else " (reference)"
+        claims.append(drop(f"`{agent}`{ref}: drop from low to high task uncertainty, mean over low and high"
                            " dynamics", paper, agent, "uncertainty", "low", "high",
                            [{"panel": panel, "dynamics": d} for d in ("low", "high")]))
-    for agent in unc_drops:
-        claims.append(drop(f"`{agent}`: drop from low to high task dynamics, mean over low, mid and"
-                           " high uncertainty", 0.0, agent, "dynamics", "low", "high",
-                           [{"panel": panel, "uncertainty": u} for u in UNCERTAINTY_ORDER]))
+    for agent in agents:
+        ref = "" if agent in unc_drops else " (reference)"
+        claims.append(drop(f"`{agent}`{ref}: drop from low to high task dynamics, mean over low, mid and"
+                           " high uncertainty", 0.0 if agent in unc_drops else None, agent, "dynamics",
+                           "low", "high", [{"panel": panel, "uncertainty": u} for u in UNCERTAINTY_ORDER]))
     return tuple(claims)
 
 
@@ -384,6 +393,8 @@ def verdict(claim: Claim, value: dict[str, Any]) -> str:
     if math.isnan(lo):
         return "one seed: no interval"
     if claim.paper is None:
+        if claim.sign < 0:
+            return "a drop" if lo > 0 else "a gain (the score rises)" if hi < 0 else "interval includes 0"
         return "above 0" if lo > 0 else "below 0" if hi < 0 else "interval includes 0"
     if claim.paper == 0:  # the paper's "no significant degradation"
         if lo > 0:
