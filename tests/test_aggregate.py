@@ -2,6 +2,7 @@
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -51,6 +52,10 @@ def test_groups_scores_and_paired_differences(tmp_path):
     assert pair["train"]["gain_pct"] == pytest.approx(100 * (10 / 3 - 1) / 1)
     assert pair["train"]["diffs"] == pytest.approx([2.0, 1.0, 4.0]) and pair["seeds"] == [0, 1, 2]
     assert sac["scores"] == pytest.approx([1.0, 2.0, 0.0]) and sac["seeds"] == [0, 1, 2]
+    both = aggregate(tmp_path, paired=[("sac", "oracle"), ("oracle", "sac")])["paired"]  # two pairs
+    there = {(p["a"], p["b"]): p for p in both if p["env.uncertainty"] == "high"}
+    assert there[("oracle", "sac")]["train"]["diffs"] == pytest.approx([-2.0, -1.0, -4.0])
+    assert there[("sac", "oracle")]["train"]["diffs"] == pytest.approx([2.0, 1.0, 4.0])
     # A run still going (its latest checkpoint before the target) is found but not scored.
     (tmp_path / "sac-s2" / "checkpoints").mkdir()
     (tmp_path / "sac-s2" / "checkpoints" / "step_0000000200.pt").write_bytes(b"")
@@ -84,6 +89,12 @@ def test_cli_json_and_tidy_csv_and_errors(tmp_path):
     with open(tmp_path / "tidy.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 8 and {r["seed"] for r in rows} == {"0", "1"}
+    fake_run(tmp_path / "runs" / "c", "oracle", 0, [4, 4, 4])
+    fake_run(tmp_path / "runs" / "d", "lilac", 0, [5, 5, 5])
+    p = nsrl("aggregate", tmp_path / "runs", "--json", "--paired", "sac:oracle", "--paired", "sac:lilac")
+    assert [(q["a"], q["b"]) for q in json.loads(p.stdout)["paired"]] == [("sac", "oracle"), ("sac", "lilac")]
+    for q in ("c", "d"):
+        shutil.rmtree(tmp_path / "runs" / q)
     for args, msg in [(["--window", "9:3"], "bad --window"), (["--paired", "sac"], "bad --paired"),
                       (["--paired", "sac:oracle"], "compares agents")]:
         p = nsrl("aggregate", tmp_path / "runs", *args, check=False)

@@ -87,7 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a folder holding run folders (at any depth; links to folders are followed)")
     ag.add_argument("--window", metavar="LO:HI", help="score steps in (LO, HI] (default: the last third)")
     ag.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    ag.add_argument("--paired", metavar="A:B", help="per-seed differences of agent B over agent A")
+    ag.add_argument("--paired", metavar="A:B", action="append",
+                    help="per-seed differences of agent B over agent A (repeat it for more pairs)")
     ag.add_argument("--csv", type=Path, help="the tidy CSV (default: DIR/aggregate.csv)")
 
     rp = sub.add_parser("reproduce", help="the paper's figures 3, 4, 5, 7, 8: runs, PNG, CSV and claims")
@@ -238,13 +239,13 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 def cmd_aggregate(a: argparse.Namespace) -> int:
     from nsrl.experiments.aggregate import aggregate, format_table, parse_window, write_tidy_csv
 
-    paired = None
-    if a.paired is not None:
-        left, sep, right = a.paired.partition(":")
+    paired = []
+    for text in a.paired or []:
+        left, sep, right = text.partition(":")
         if not sep or not left or not right:
-            raise UsageError(f"bad --paired {a.paired!r}: expected A:B, two agent names")
-        paired = (left, right)
-    result = aggregate(a.dir, parse_window(a.window), paired)
+            raise UsageError(f"bad --paired {text!r}: expected A:B, two agent names")
+        paired.append((left, right))
+    result = aggregate(a.dir, parse_window(a.window), paired or None)
     csv_path = write_tidy_csv(result, a.csv or a.dir / "aggregate.csv")
     result.pop("_runs")
     if a.json:

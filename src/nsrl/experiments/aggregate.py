@@ -8,9 +8,9 @@ would. Each run's score is its mean train-episode return over the last third of 
 mean (IQM: the mean of the middle 50% of the seeds' scores, ``scipy.stats.trim_mean(x, 0.25)``)
 and 95% bootstrap intervals of both over the seeds, the method of rliable (Agarwal et al. 2021,
 "Deep RL at the Edge of the Statistical Precipice"); with one task per group its stratified
-bootstrap is the plain percentile bootstrap over runs. ``paired=(A, B)``: per-seed differences of
-agent B over agent A in every group of the other keys, mean ± standard error, the percentage gain
-of the means, and a bootstrap interval of the mean difference.
+bootstrap is the plain percentile bootstrap over runs. ``paired=(A, B)`` (or a list of pairs):
+per-seed differences of agent B over agent A in every group of the other keys, mean ± standard
+error, the percentage gain of the means, and a bootstrap interval of the mean difference.
 """
 
 from __future__ import annotations
@@ -143,8 +143,9 @@ def parse_window(text: str | None) -> tuple[int, int] | None:
 
 
 def aggregate(root: Path, window: tuple[int, int] | None = None,
-              paired: tuple[str, str] | None = None) -> dict[str, Any]:
-    """The summary of every run under ``root`` (see the module docstring), as a JSON-able dict."""
+              paired: tuple[str, str] | list[tuple[str, str]] | None = None) -> dict[str, Any]:
+    """The summary of every run under ``root`` (see the module docstring), as a JSON-able dict.
+    ``paired``: one ``(A, B)`` or a list of them; ``"paired"`` then holds every pair's entries."""
     runs = find_runs(root)
     configs = {r: agent_config(tomllib.loads((r / "config.toml").read_text())) for r in runs}
     every_key = sorted({k for c in configs.values() for k in c})
@@ -177,7 +178,8 @@ def aggregate(root: Path, window: tuple[int, int] | None = None,
     result: dict[str, Any] = {"root": str(root), "keys": keys, "window": list(window) if window else None,
                               "groups": out_groups}
     if paired is not None:
-        result["paired"] = paired_differences(per_run, keys, paired)
+        pairs = [paired] if isinstance(paired, tuple) else paired
+        result["paired"] = [entry for pair in pairs for entry in paired_differences(per_run, keys, pair)]
     result["_runs"] = per_run  # for the tidy CSV; not printed
     return result
 
