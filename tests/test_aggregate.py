@@ -2,7 +2,6 @@
 
 import csv
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -89,12 +88,10 @@ def test_cli_json_and_tidy_csv_and_errors(tmp_path):
     with open(tmp_path / "tidy.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 8 and {r["seed"] for r in rows} == {"0", "1"}
-    fake_run(tmp_path / "runs" / "c", "oracle", 0, [4, 4, 4])
-    fake_run(tmp_path / "runs" / "d", "lilac", 0, [5, 5, 5])
-    p = nsrl("aggregate", tmp_path / "runs", "--json", "--paired", "sac:oracle", "--paired", "sac:lilac")
+    for agent in ("sac", "oracle", "lilac"):
+        fake_run(tmp_path / "three" / agent, agent, 0, [4, 4, 4])
+    p = nsrl("aggregate", tmp_path / "three", "--json", "--paired", "sac:oracle", "--paired", "sac:lilac")
     assert [(q["a"], q["b"]) for q in json.loads(p.stdout)["paired"]] == [("sac", "oracle"), ("sac", "lilac")]
-    for q in ("c", "d"):
-        shutil.rmtree(tmp_path / "runs" / q)
     for args, msg in [(["--window", "9:3"], "bad --window"), (["--paired", "sac"], "bad --paired"),
                       (["--paired", "sac:oracle"], "compares agents")]:
         p = nsrl("aggregate", tmp_path / "runs", *args, check=False)

@@ -119,19 +119,18 @@ REFERENCE_AGENTS = ("sac", "oracle")
 def _grid_claims(panel: str, unc_drops: dict[str, float]) -> tuple[Claim, ...]:
     """The paper's drops for its agents, then the same drops of ``sac`` and ``oracle`` (no paper value):
     an agent's drop means robustness only beside what the change of condition does to the bounds."""
-    agents: dict[str, float | None] = {**unc_drops, **dict.fromkeys(REFERENCE_AGENTS)}
-    claims = []
-    for agent, paper in agents.items():
-        ref = "" if agent in unc_drops else " (reference)"
-        claims.append(drop(f"`{agent}`{ref}: drop from low to high task uncertainty, mean over low and high"
-                           " dynamics", paper, agent, "uncertainty", "low", "high",
-                           [{"panel": panel, "dynamics": d} for d in ("low", "high")]))
-    for agent in agents:
-        ref = "" if agent in unc_drops else " (reference)"
-        claims.append(drop(f"`{agent}`{ref}: drop from low to high task dynamics, mean over low, mid and"
-                           " high uncertainty", 0.0 if agent in unc_drops else None, agent, "dynamics",
-                           "low", "high", [{"panel": panel, "uncertainty": u} for u in UNCERTAINTY_ORDER]))
-    return tuple(claims)
+    # (agent, label, the paper's uncertainty drop, the paper's dynamics drop: 0 = "no significant drop")
+    rows = [(a, f"`{a}`", paper, 0.0) for a, paper in unc_drops.items()]
+    rows += [(a, f"`{a}` (reference)", None, None) for a in REFERENCE_AGENTS]
+    unc = [drop(f"{label}: drop from low to high task uncertainty, mean over low and high dynamics",
+                paper, agent, "uncertainty", "low", "high",
+                [{"panel": panel, "dynamics": d} for d in ("low", "high")])
+           for agent, label, paper, _ in rows]
+    dyn = [drop(f"{label}: drop from low to high task dynamics, mean over low, mid and high uncertainty",
+                paper, agent, "dynamics", "low", "high",
+                [{"panel": panel, "uncertainty": u} for u in UNCERTAINTY_ORDER])
+           for agent, label, _, paper in rows]
+    return (*unc, *dyn)
 
 
 FIGURES: dict[str, Figure] = {
