@@ -45,6 +45,7 @@ bench: $(STAMP) bench-setup
 	$(BIN)/python benchmarks/agent_cost.py --agents sac tde tde-ogd tde-ogd@ogd.dtype=float64
 	$(BIN)/python benchmarks/agent_cost.py --agents sac lilac slac lstm-sac
 	$(BIN)/python benchmarks/update_variants.py --compile
+	$(BIN)/python benchmarks/bf16_paths.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -21,13 +21,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
 from pathlib import Path
 
 from common import git_sha, write_csv
+
+from nsrl import hardware
 
 HERE = Path(__file__).resolve().parent
 WORKER = HERE / "peer_worker.py"
@@ -81,7 +82,7 @@ def main() -> None:
     if 2 in args.cores:
         setups.append(("side by side", 2, default_threads(2)))
     times: dict[tuple, list[float]] = {s: [] for s in setups}
-    print(f"nsrl @ {git_sha()} | {platform.processor() or platform.machine()} | Pendulum-v1, "
+    print(f"nsrl @ {git_sha()} | {hardware.cpu_model()} | Pendulum-v1, "
           f"{args.steps} steps | {args.rounds} interleaved rounds", flush=True)
     for r in range(args.rounds):
         for s in setups:
@@ -109,7 +110,7 @@ def main() -> None:
               f" runs took {sbs:.1f} s "
               f"(one alone on 2 cores: {med[('nsrl', 2, 2)]:.1f} s, on 1 core: "
               f"{med.get(('nsrl', 1, 1), float('nan')):.1f} s)")
-    write_csv(args.csv, rows, cpu=platform.processor() or platform.machine(), steps=args.steps,
+    write_csv(args.csv, rows, cpu=hardware.cpu_model(), steps=args.steps,
               rounds=args.rounds)
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -22,6 +21,7 @@ import torch
 from common import git_sha, timed_steps, write_csv
 
 import nsrl
+from nsrl import hardware
 from nsrl.agents import SACAgent, SACConfig, SpaceSpec
 from nsrl.envs import make_env
 
@@ -84,7 +84,7 @@ def main() -> None:
     setups = [x for x in setups if x[4] in args.cores]
     rows = []
     print(f"nsrl {nsrl.__version__} @ {git_sha()} | torch {torch.__version__} | "
-          f"{platform.processor() or platform.machine()} | {len(os.sched_getaffinity(0))} cores")
+          f"{hardware.cpu_model()} | {len(os.sched_getaffinity(0))} cores")
     print(f"{'env':16} {'setup':22} {'threads':>7} {'cores':>5} {'steps/s':>8}  runs")
     for env_id in args.envs:
         results: dict[tuple, list[float]] = {x: [] for x in setups}

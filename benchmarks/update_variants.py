@@ -19,6 +19,7 @@ from collections.abc import Iterable
 import torch
 from torch import nn
 
+from nsrl import hardware
 from nsrl.agents.buffers import Batch
 from nsrl.agents.sac import SACConfig, SACLearner
 
@@ -28,7 +29,7 @@ def torch_adam(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimiz
 
 
 VARIANTS = {  # label: (SACConfig fields, torch.optim.Adam instead of FlatAdam, global precision)
-    "fused, bf16 hidden matmuls (default)": ({"matmul": "bf16"}, False, "highest"),
+    "fused, bf16 hidden matmuls asked": ({"matmul": "bf16"}, False, "highest"),
     "fused, fp32": ({"matmul": "fp32"}, False, "highest"),
     "autograd, fp32 (before)": ({"update": "autograd"}, False, "highest"),
     "autograd, torch.optim.Adam(fused=True)": ({"update": "autograd"}, True, "highest"),
@@ -80,9 +81,13 @@ def main() -> None:
         for label, (_, _, precision) in variants.items():
             results[label].append(rate(learners[label], batch, args.updates, precision))
     torch.set_float32_matmul_precision("highest")
-    print(f"{'variant':40} {'updates/s':>9}  rounds   ({args.threads} thread(s))")
+    # "ran": what the hidden matmuls really ran in (oneDNN honours a bf16 request on AMX only).
+    print(f"{hardware.cpu_model()} | amx={hardware.has_amx()} bf16_matmuls_run={hardware.bf16_matmuls_run()}"
+          f" | sac.matmul=auto takes {'bf16' if hardware.bf16_pays() else 'fp32'} here")
+    print(f"{'variant':40} {'ran':>8} {'updates/s':>9}  rounds   ({args.threads} thread(s))")
     for label, runs in results.items():
-        print(f"{label:40} {statistics.median(runs):>9.1f}  " + " ".join(f"{r:.1f}" for r in runs))
+        ran = learners[label].hidden_matmuls()
+        print(f"{label:40} {ran:>8} {statistics.median(runs):>9.1f}  " + " ".join(f"{r:.1f}" for r in runs))
 
 
 if __name__ == "__main__":

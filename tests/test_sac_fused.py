@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from nsrl import hardware
 from nsrl.agents import sac_fused
 from nsrl.agents.buffers import Batch
 from nsrl.agents.networks import EnsembleMLP
@@ -91,24 +92,58 @@ def test_mlp_pass_bf16_only_inner_layers():
         MLPPass(torch.nn.Linear(2, 2), bf16=False)
 
 
-@pytest.mark.skipif(not sac_fused.native_bf16(), reason="no native bf16 on this CPU")
-def test_bf16_update_stays_close_and_leaves_precision_setting():
+def test_bf16_request_runs_exactly_where_the_probe_says():
+    """On every CPU: where ``hardware.bf16_matmuls_run()`` says yes, the bf16 update really ran
+    (weights differ from fp32) and stays close; where it says no, the request is a no-op there
+    (the same weights bit for bit), which is why nsrl refuses to train with a forced bf16."""
     before = torch.backends.mkldnn.matmul.fp32_precision
     ref, ref_stats = trained(3, update="fused", matmul="fp32")
     low, stats = trained(3, update="fused", matmul="bf16")
     assert torch.backends.mkldnn.matmul.fp32_precision == before
-    assert not torch.equal(flat(low), flat(ref))  # bf16 really ran
-    # Three Adam steps of lr 3e-4 move a weight at most ~1e-3 whatever the gradient's rounding.
-    torch.testing.assert_close(flat(low), flat(ref), rtol=0, atol=2e-3)
-    torch.testing.assert_close(stats, ref_stats, rtol=0.05, atol=0.05)
+    assert low.hidden_matmuls() == ("bf16" if hardware.bf16_matmuls_run() else "fp32")
+    assert ref.hidden_matmuls() == "fp32"
+    if hardware.bf16_matmuls_run():
+        assert not torch.equal(flat(low), flat(ref))
+        # Three Adam steps of lr 3e-4 move a weight at most ~1e-3 whatever the gradient's rounding.
+        torch.testing.assert_close(flat(low), flat(ref), rtol=0, atol=2e-3)
+        torch.testing.assert_close(stats, ref_stats, rtol=0.05, atol=0.05)
+    else:
+        assert torch.equal(flat(low), flat(ref))
 
 
-def test_matmul_auto_follows_the_cpu(monkeypatch):
-    monkeypatch.setattr("nsrl.agents.sac.native_bf16", lambda: False)
-    assert not SACConfig(matmul="auto").bf16()
-    assert SACConfig(matmul="bf16").bf16()
-    monkeypatch.setattr("nsrl.agents.sac.native_bf16", lambda: True)
-    assert SACConfig(matmul="auto").bf16() and not SACConfig(matmul="fp32").bf16()
+def test_auto_runs_what_the_cpu_really_runs():
+    """``auto`` is bf16 only where it pays; on this CPU the update's weights then differ from
+    fp32, and otherwise they are fp32's bit for bit."""
+    auto, _ = trained(3, update="fused")
+    ref, _ = trained(3, update="fused", matmul="fp32")
+    assert auto.hidden_matmuls() == ("bf16" if hardware.bf16_pays() else "fp32")
+    assert torch.equal(flat(auto), flat(ref)) != hardware.bf16_pays()
+
+
+@pytest.mark.parametrize("runs,amx", [(False, False), (True, False), (False, True), (True, True)])
+def test_matmul_settings_resolve_by_what_runs(monkeypatch, runs, amx):
+    monkeypatch.setattr(hardware, "bf16_matmuls_run", lambda: runs)
+    monkeypatch.setattr(hardware, "has_amx", lambda: amx)
+    assert SACConfig(matmul="auto").bf16() == (runs and amx)
+    assert SACConfig(matmul="bf16").bf16() and not SACConfig(matmul="fp32").bf16()
+    for matmul in ("auto", "fp32"):
+        SACConfig(matmul=matmul).check_trainable()
+    if runs:
+        SACConfig(matmul="bf16").check_trainable()
+    else:
+        with pytest.raises(UsageError, match="oneDNN runs bf16 matmuls only on AMX"):
+            SACConfig(matmul="bf16").check_trainable()
+    learner = SACLearner(3, 1, SACConfig(hidden_sizes=[8, 8], matmul="bf16"))
+    assert learner.hidden_matmuls() == ("bf16" if runs else "fp32")
+    assert SACLearner(3, 1, SACConfig(hidden_sizes=[8], matmul="bf16")).hidden_matmuls() == "fp32"
+    assert SACLearner(3, 1, SACConfig(update="autograd")).hidden_matmuls() == "autograd"
+
+
+def test_probe_restores_the_precision_setting():
+    hardware.bf16_matmuls_run.cache_clear()
+    before = torch.backends.mkldnn.matmul.fp32_precision
+    hardware.bf16_matmuls_run()
+    assert torch.backends.mkldnn.matmul.fp32_precision == before
 
 
 def test_parallel_and_compile_keep_autograd():

@@ -171,6 +171,11 @@ class Agent(ABC):
         """Write files a run folder should hold besides checkpoints (e.g. a fitted TDE)."""
         del run_dir
 
+    def numerics(self) -> dict[str, Any]:
+        """What the agent's update really computes in (e.g. ``{"sac.hidden_matmuls": "fp32"}``),
+        for the run's provenance; empty where there is nothing to choose."""
+        return {}
+
 
 @dataclass(frozen=True)
 class AgentBuild:

@@ -16,10 +16,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from nsrl import hardware
 from nsrl.agents.base import Agent, Context, NoContext, OracleContext, SpaceSpec
 from nsrl.agents.buffers import Batch, ReplayBuffer
 from nsrl.agents.networks import TanhGaussianActor, TwinQ
-from nsrl.agents.sac_fused import FusedSACUpdate, native_bf16
+from nsrl.agents.sac_fused import FusedSACUpdate
 from nsrl.agents.sac_losses import actor_loss, alpha_loss, critic_loss, soft_target
 from nsrl.errors import UsageError
 from nsrl.optim.flat import FlatAdam
@@ -64,8 +65,9 @@ class SACConfig:
     matmul: str = "auto"
     """Precision of the hidden H x H matmuls in the update: ``bf16`` (bfloat16 inputs, float32
     accumulation and output; weights, gradients and all else stay float32), ``fp32``, or ``auto``
-    = ``bf16`` on CPUs that multiply bfloat16 natively (AMX, AVX512-BF16), else ``fp32``. Acting
-    is always float32."""
+    = ``bf16`` where it runs and pays (AMX CPUs: :func:`nsrl.hardware.bf16_pays`), else ``fp32``.
+    A forced ``bf16`` on a CPU where oneDNN would run it in fp32 is refused when training starts.
+    The path taken is in the run's ``provenance.jsonl``. Acting is always float32."""
 
     ADDED_KEYS: ClassVar[dict[str, Any]] = {"update": "autograd", "matmul": "fp32"}
     """What runs saved before these keys existed were made with (read when they resume)."""
@@ -77,8 +79,16 @@ class SACConfig:
             raise UsageError(f"sac.matmul must be auto|bf16|fp32, got {self.matmul!r}")
 
     def bf16(self) -> bool:
-        """Whether the update's hidden matmuls run in bfloat16 (``matmul`` resolved)."""
-        return self.matmul == "bf16" or (self.matmul == "auto" and native_bf16())
+        """Whether the fused update asks for bfloat16 hidden matmuls (``matmul`` resolved)."""
+        return self.matmul == "bf16" or (self.matmul == "auto" and hardware.bf16_pays())
+
+    def check_trainable(self) -> None:
+        """A one-line UsageError if training would silently not do what ``matmul`` asks."""
+        if self.matmul == "bf16" and not hardware.bf16_matmuls_run():
+            raise UsageError(
+                f"sac.matmul = 'bf16': oneDNN runs bf16 matmuls only on AMX CPUs, and on this one "
+                f"({hardware.cpu_model()}) they would run in fp32; use 'auto' or 'fp32'"
+            )
 
 
 def adam(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:
@@ -139,6 +149,13 @@ class SACLearner:
             self._step = FusedSACUpdate(self, cfg.bf16())
         else:
             self._step = self._update
+
+    def hidden_matmuls(self) -> str:
+        """What the update's hidden ``H x H`` matmuls really run in: ``bf16`` or ``fp32`` for the
+        fused update; ``autograd`` for the autograd update (torch's ``matmul_precision`` then)."""
+        if not isinstance(self._step, FusedSACUpdate):
+            return "autograd"
+        return "bf16" if any(self._step.critic.low) and hardware.bf16_matmuls_run() else "fp32"
 
     def update(self, batch: Batch) -> torch.Tensor:
         """One SAC step; returns stats ``[critic_loss, actor_loss, alpha, q_mean, entropy]``."""
@@ -238,6 +255,10 @@ class SACAgent(Agent):
         return np.concatenate([np.asarray(obs, dtype=np.float32).reshape(-1), ctx]).astype(
             np.float32, copy=False
         )
+
+    def numerics(self) -> dict[str, Any]:
+        return {"sac.update": self.cfg.update, "sac.matmul": self.cfg.matmul,
+                "sac.hidden_matmuls": self.learner.hidden_matmuls()}
 
     def begin_episode(self, obs: np.ndarray, info: dict[str, Any]) -> None:
         self._obs = obs

@@ -9,10 +9,11 @@ gradient buffers. The derivations of the SAC-specific parts (clipped double-Q, t
 log-likelihood, the temperature) are in ``docs/performance.md``; ``tests/test_sac_fused.py``
 checks every gradient against autograd.
 
-``bf16=True`` runs the hidden ``H x H`` matmuls (all but the first and last layer of each MLP)
-with bfloat16 inputs and float32 accumulation and output (oneDNN's ``fp32_precision = "bf16"``,
-native on CPUs with AMX or AVX512-BF16); weights, gradients, optimizer state and every other op
-stay float32.
+``bf16=True`` asks oneDNN to run the hidden ``H x H`` matmuls (all but the first and last layer
+of each MLP) with bfloat16 inputs and float32 accumulation and output (``fp32_precision =
+"bf16"``); weights, gradients, optimizer state and every other op stay float32. oneDNN honours
+the request on AMX CPUs only; elsewhere the same ops run in fp32 (:mod:`nsrl.hardware` probes
+which, and ``SACConfig`` refuses a forced bf16 that would not run).
 """
 
 from __future__ import annotations
@@ -33,14 +34,6 @@ _MKLDNN = torch.backends.mkldnn.matmul
 _threshold_backward = torch.ops.aten.threshold_backward
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 _LOG_STD_SCALE = 0.5 * (LOG_STD_MAX - LOG_STD_MIN)
-
-
-def native_bf16() -> bool:
-    """Whether this CPU multiplies bfloat16 natively: AMX tiles or AVX512-BF16 (oneDNN also
-    accepts bf16 on plain AVX-512, emulated there; nsrl keeps fp32 on such CPUs)."""
-    cpu = torch.cpu
-    has = [getattr(cpu, f, lambda: False)() for f in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
-    return bool(torch.backends.mkldnn.is_available() and any(has))
 
 
 class _Precision:

@@ -64,7 +64,8 @@ class TrainConfig:
     2-thread runs on two cores slow each other several-fold: docs/performance.md#threads);
     0 = one per available core, at most 2 (a little faster for a run alone)."""
     matmul_precision: str = "highest"
-    """``highest`` = exact fp32 matmuls; ``medium`` lets oneDNN use bf16 (AMX) inside them."""
+    """``highest`` = exact fp32 matmuls; ``medium`` lets oneDNN use bf16 inside them, which it does
+    on AMX CPUs only (elsewhere they stay fp32; the run's provenance says which)."""
 
 
 class RunConfig:

@@ -2,8 +2,11 @@
 
 Each line records the event (``start``, ``resume``), the UTC time, the git commit of the nsrl source
 that ran (and whether its tracked files had uncommitted changes), the nsrl, torch, numpy, gymnasium
-and Python versions, the host and the command line. A run extended with ``--resume --steps`` gets a
-second line, so the commit of each stretch of ``metrics.csv`` is on record.
+and Python versions, the host, the command line, and what the run computes in: the CPU model, whether
+oneDNN's bf16 matmuls really run on it, torch's ``matmul_precision`` and the agent's own choice
+(:meth:`nsrl.agents.Agent.numerics`, e.g. the SAC update's hidden matmuls in ``bf16`` or
+``fp32``). A run extended with ``--resume --steps`` gets a second line, so the commit of each
+stretch of ``metrics.csv`` is on record.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from typing import Any
 import gymnasium
 import numpy as np
 import torch
+
+from nsrl import hardware
 
 PROVENANCE_FILE = "provenance.jsonl"
 #: The ``nsrl`` package folder (this file is ``nsrl/experiments/provenance.py``); found without
@@ -45,8 +50,9 @@ def _git(*args: str) -> str | None:
     return proc.stdout.strip() if proc.returncode == 0 else None
 
 
-def provenance(event: str) -> dict[str, Any]:
-    """The record for ``event`` (see the module docstring)."""
+def provenance(event: str, numerics: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The record for ``event`` (see the module docstring); ``numerics`` is the run's own part
+    of what it computes in, recorded beside the CPU's (:func:`nsrl.hardware.numerics`)."""
     status = _git("status", "--porcelain", "--untracked-files=no")
     return {
         "event": event,
@@ -60,13 +66,14 @@ def provenance(event: str) -> dict[str, Any]:
         "python": platform.python_version(),
         "host": platform.node(),
         "argv": sys.argv,
+        "numerics": {**hardware.numerics(), **(numerics or {})},
     }
 
 
-def record(out: Path, event: str) -> None:
+def record(out: Path, event: str, numerics: dict[str, Any] | None = None) -> None:
     """Append the record for ``event`` to ``out/provenance.jsonl``."""
     with open(out / PROVENANCE_FILE, "a") as f:
-        f.write(json.dumps(provenance(event)) + "\n")
+        f.write(json.dumps(provenance(event, numerics)) + "\n")
 
 
 def read(out: Path) -> list[dict[str, Any]]:

@@ -161,6 +161,10 @@ class Run:
             next_checkpoint=cfg.train.checkpoint_every, next_eval=cfg.train.eval_every or -1
         )
 
+    def numerics(self) -> dict[str, Any]:
+        """What this run computes in beyond the CPU's part (for its provenance)."""
+        return {"train.matmul_precision": self.cfg.train.matmul_precision, **self.agent.numerics()}
+
     # -- the loop ------------------------------------------------------------------------------
     def train(self, resume_state: dict[str, Any] | None = None) -> Path:
         cfg, loop = self.cfg, self.loop
@@ -256,7 +260,9 @@ class Run:
 
 # -- entry points used by the CLI and the Python API ----------------------------------------------
 def check_trainable(cfg: RunConfig, make: EnvFactory | None) -> None:
-    """What training needs beyond a valid config: a second env to evaluate on, an env that steps."""
+    """What training needs beyond a valid config: numerics this CPU really runs, a second env to
+    evaluate on, an env that steps."""
+    cfg.sac.check_trainable()
     if isinstance(make, SingleEnv):
         if cfg.train.eval_every > 0:
             raise UsageError(
@@ -283,7 +289,7 @@ def start(cfg: RunConfig, out: Path, force: bool = False, make: EnvFactory | Non
                 p.unlink()
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.toml").write_text(dump_config(cfg))
-    provenance.record(out, "start")
+    provenance.record(out, "start", run.numerics())
     run.agent.save_artifacts(out)
     return run.train()
 
@@ -306,7 +312,7 @@ def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) 
         return out  # nothing left to do
     if steps is not None:
         (out / "config.toml").write_text(dump_config(cfg))
-    provenance.record(out, "resume")
+    provenance.record(out, "resume", run.numerics())
     return run.train(resume_state=state)
 
 
