@@ -29,6 +29,7 @@ smoke: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/lint-imports
 
 SBX := benchmarks/.venv-sbx
 

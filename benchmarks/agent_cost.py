@@ -27,8 +27,8 @@ from common import train_steps
 
 from nsrl.agents import AgentBuild, SpaceSpec, make_agent
 from nsrl.experiments.config import RunConfig, from_dict, to_dict
-from nsrl.experiments.rollout import Rollout
 from nsrl.experiments.runner import env_factory
+from nsrl.rollout import Rollout
 
 CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 

@@ -1,5 +1,5 @@
 """What the benchmarks share: the training loop they time (the runner's
-:class:`~nsrl.experiments.rollout.Rollout`), the checkout's SHA and the CSV they write."""
+:class:`~nsrl.rollout.Rollout`), the checkout's SHA and the CSV they write."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from typing import Any
 import gymnasium as gym
 
 from nsrl.agents import Agent
-from nsrl.experiments.rollout import Rollout
+from nsrl.rollout import Rollout
 
 
 def train_steps(roll: Rollout, steps: int) -> None:

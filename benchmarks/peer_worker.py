@@ -49,7 +49,7 @@ def peer(lib: str, steps: int) -> tuple[float, float]:
 
 
 def nsrl_run(steps: int, variant: str = "") -> tuple[float, float]:
-    """nsrl's ``sac`` in the runner's own loop (:class:`~nsrl.experiments.rollout.Rollout`).
+    """nsrl's ``sac`` in the runner's own loop (:class:`~nsrl.rollout.Rollout`).
 
     ``variant``: ``before`` = the autograd update in fp32 (nsrl before issue 15); ``medium`` = the
     autograd update under torch's global ``matmul_precision = "medium"``."""
@@ -60,7 +60,7 @@ def nsrl_run(steps: int, variant: str = "") -> tuple[float, float]:
     from common import train_steps
 
     from nsrl.agents import SACAgent, SACConfig, SpaceSpec
-    from nsrl.experiments.rollout import Rollout
+    from nsrl.rollout import Rollout
 
     torch.manual_seed(0)
     env = gym.make("Pendulum-v1")

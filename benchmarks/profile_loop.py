@@ -14,7 +14,7 @@ import torch
 from common import train_steps
 
 from nsrl.agents import SACAgent, SACConfig, SpaceSpec
-from nsrl.experiments.rollout import Rollout
+from nsrl.rollout import Rollout
 
 
 def main() -> None:

@@ -15,8 +15,8 @@ from common import train_steps
 from nsrl.agents import AgentBuild, SpaceSpec, make_agent
 from nsrl.agents.baselines.recurrent import left_align
 from nsrl.experiments.config import RunConfig
-from nsrl.experiments.rollout import Rollout
 from nsrl.experiments.runner import env_factory
+from nsrl.rollout import Rollout
 
 
 def timed(fn, reps: int) -> float:

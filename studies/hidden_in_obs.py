@@ -30,8 +30,8 @@ from nsrl.cli.args import OneLineParser, key_values
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
 from nsrl.errors import UsageError
-from nsrl.experiments.rollout import Rollout, ZeroActionAgent
 from nsrl.nn import mlp
+from nsrl.rollout import Rollout, ZeroActionAgent
 
 
 class GaussianActions(ZeroActionAgent):

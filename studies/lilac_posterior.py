@@ -29,8 +29,8 @@ import torch
 from nsrl.agents.baselines.lilac import LILACAgent
 from nsrl.errors import UsageError
 from nsrl.experiments.evaluation import eval_seed
-from nsrl.experiments.rollout import Transition, evaluate
 from nsrl.experiments.runner import configure_torch, load_trained
+from nsrl.rollout import Transition, evaluate
 from nsrl.tde.probe import ols_apply, ols_fit, r2_score
 
 

@@ -47,7 +47,7 @@ from nsrl.cli.args import OneLineParser, key_values
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
 from nsrl.errors import UsageError
-from nsrl.experiments.rollout import Rollout, Transition
+from nsrl.rollout import Rollout, Transition
 
 AMPLITUDES = (0.2, 0.3, 0.4, 0.5)  # A, rad of swing
 STANCE_EXTENSIONS = (0.0, 0.25, 0.5)  # E, rad added to a leg's extension in stance

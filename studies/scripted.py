@@ -2,7 +2,7 @@
 
 A gap check runs one hand-written controller twice, once told the hidden value and once not. The
 controller is a function ``act(obs, hidden) -> action``; :class:`Scripted` makes it an agent that
-:class:`~nsrl.experiments.rollout.Rollout` drives, so the studies play episodes exactly as
+:class:`~nsrl.rollout.Rollout` drives, so the studies play episodes exactly as
 training and evaluation do.
 """
 
@@ -14,7 +14,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from nsrl.experiments.rollout import Rollout, Transition, ZeroActionAgent
+from nsrl.rollout import Rollout, Transition, ZeroActionAgent
 
 Controller = Callable[[np.ndarray, np.ndarray], np.ndarray]
 Outcome = Callable[[Transition, float, int], dict[str, float]]

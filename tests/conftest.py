@@ -1,3 +1,5 @@
+import contextlib
+import io
 import os
 import subprocess
 import sys
@@ -13,8 +15,32 @@ FAST = ["--set", "sac.hidden_sizes=[32, 32]", "--set", "sac.batch_size=32",
 PENDULUM = ["--env", "Pendulum-v1", "--hidden", "m=0.5:2.0"]
 
 
-def nsrl(*args, check=True, **kw) -> subprocess.CompletedProcess:
-    """Run the CLI in a subprocess, as a user would."""
+def nsrl(*args, check=True) -> subprocess.CompletedProcess:
+    """Run the CLI as a user would, through its entry point ``main(argv)``, in this process (a
+    subprocess per call would pay a torch import each time): exit status, stdout and stderr as
+    a subprocess would give them. ``nsrl_process`` below is the real subprocess."""
+    from nsrl.cli.main import main
+
+    argv = [str(a) for a in args]
+    out, err = io.StringIO(), io.StringIO()
+    saved_argv = sys.argv
+    sys.argv = ["nsrl", *argv]  # what provenance records as the command line
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(argv)
+            except SystemExit as e:  # argparse's --help
+                code = e.code if isinstance(e.code, int) else 0
+    finally:
+        sys.argv = saved_argv
+    proc = subprocess.CompletedProcess(["nsrl", *argv], code, out.getvalue(), err.getvalue())
+    if check and proc.returncode != 0:
+        raise AssertionError(f"nsrl {args} failed ({proc.returncode}):\n{proc.stderr}")
+    return proc
+
+
+def nsrl_process(*args, check=True, **kw) -> subprocess.CompletedProcess:
+    """Run the CLI in a subprocess (``python -m nsrl.cli``)."""
     env = {**os.environ, "PYTHONHASHSEED": "0"}
     proc = subprocess.run([sys.executable, "-m", "nsrl.cli", *map(str, args)],
                           capture_output=True, text=True, env=env, **kw)

@@ -10,7 +10,7 @@ from conftest import FAST, PENDULUM, nsrl
 
 from nsrl.cli import main
 from nsrl.experiments.evaluation import HiddenLog, bin_index, play
-from nsrl.experiments.rollout import Rollout, ZeroActionAgent
+from nsrl.rollout import Rollout, ZeroActionAgent
 
 TINY_TDE = [f"--set=tde.fit.{kv}" for kv in (
     "tasks=3", "transitions=60", "gan_steps=5", "ae_steps=5", "ae_layers=[16]", "gen_layers=[16]",

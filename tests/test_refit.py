@@ -7,7 +7,7 @@ import torch
 from nsrl import make_env as nsrl_make_env
 from nsrl.agents import AgentBuild, SpaceSpec, make_agent
 from nsrl.experiments.config import RunConfig
-from nsrl.experiments.rollout import Rollout
+from nsrl.rollout import Rollout
 
 
 def make_env() -> gym.Env:

@@ -185,7 +185,7 @@ def test_parallel_update_is_deterministic_and_matches_its_sequential_definition(
         alpha_loss(ref.log_alpha, logp, ref.target_entropy).backward()
         ref.alpha_opt.step()
         with torch.no_grad():
-            torch._foreach_lerp_(ref._target_params, ref._critic_params, 0.005)
+            torch._foreach_lerp_(ref.target_params, ref.online_params, 0.005)
     for pa, pr in zip(a.actor.parameters(), ref.actor.parameters(), strict=True):
         assert torch.allclose(pa, pr, atol=1e-6)
     for pa, pr in zip(a.critic.parameters(), ref.critic.parameters(), strict=True):

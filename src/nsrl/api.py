@@ -30,6 +30,7 @@ def _factory(env: EnvLike, cfg: RunConfig) -> runner.EnvFactory | None:
 
 def train(
     env: EnvLike,
+    /,
     agent: str = "sac",
     steps: int = 50_000,
     seed: int = 0,
@@ -44,8 +45,9 @@ def train(
     ``env`` is an env id (nsrl or gymnasium), a ``gymnasium.Env`` instance or a callable that makes
     one (e.g. an env from another non-stationary toolkit). An instance is the one env the run
     has, so what needs a second env (evaluation during training, fitting a TDE) asks for a
-    callable instead. ``overrides`` set config sections,
-    e.g. ``env={"uncertainty": "high", "hidden": ["m=0.5:2"]}, sac={"batch_size": 128}``.
+    callable instead. ``overrides`` set config sections, e.g. ``env={"uncertainty": "high",
+    "hidden": ["m=0.5:2"]}, sac={"batch_size": 128}`` (``env`` is positional-only, so the keyword
+    ``env=`` is the env section).
 
     Example:
         >>> nsrl.train("Pendulum-v1", agent="oracle", steps=2000, out="runs/p",

@@ -29,8 +29,8 @@ import numpy as np
 from nsrl.experiments.config import RunConfig
 from nsrl.experiments.figures import binned_curve, read_metrics, read_metrics_file
 from nsrl.experiments.probes import CodeLog
-from nsrl.experiments.rollout import evaluate
 from nsrl.experiments.runner import load_trained, start
+from nsrl.rollout import evaluate
 from nsrl.tde.probe import ols_apply, probe, r2_score, v_readout
 
 SHIPPED = Path(__file__).resolve().parents[2] / "results" / "nav2d_tde"

@@ -28,7 +28,7 @@ from nsrl.agents.buffers import Batch
 from nsrl.agents.networks import LOG_STD_MAX, LOG_STD_MIN, EnsembleMLP
 
 if TYPE_CHECKING:
-    from nsrl.agents.sac import SACLearner
+    from nsrl.agents.sac_core import SACCore
 
 _MKLDNN = torch.backends.mkldnn.matmul
 _threshold_backward = torch.ops.aten.threshold_backward
@@ -135,11 +135,12 @@ def _tanh_gaussian(
 
 
 class FusedSACUpdate:
-    """One SAC step of a :class:`~nsrl.agents.sac.SACLearner` (same losses, order and random
-    draws as its autograd path), gradients by hand."""
+    """One SAC step on a :class:`~nsrl.agents.sac_core.SACCore` (the same losses, order and random
+    draws as :class:`~nsrl.agents.sac.SACLearner`'s autograd path), gradients by hand."""
 
-    def __init__(self, learner: SACLearner, bf16: bool) -> None:
+    def __init__(self, learner: SACCore, gamma: float, tau: float, bf16: bool) -> None:
         self.learner = learner
+        self.gamma, self.tau = gamma, tau
         self.bf16 = bf16
         self.actor = MLPPass(learner.actor.trunk, bf16)
         self.critic = MLPPass(learner.critic.net, bf16)
@@ -149,7 +150,6 @@ class FusedSACUpdate:
     @torch.no_grad()
     def __call__(self, batch: Batch) -> torch.Tensor:
         L = self.learner
-        cfg = L.cfg
         B, A = batch.act_BA.shape
         log_alpha = L.log_alpha
         alpha = log_alpha.detach().exp()
@@ -158,7 +158,7 @@ class FusedSACUpdate:
         mean_n, raw_n = self.actor.forward(batch.next_obs_BO).chunk(2, dim=-1)
         next_act, next_logp, _, _ = _tanh_gaussian(mean_n, raw_n, torch.randn_like(mean_n))
         next_q = self.target.forward(torch.cat([batch.next_obs_BO, next_act], -1)).squeeze(-1).min(0).values
-        target_B = batch.rew_B + cfg.gamma * (1.0 - batch.terminated_B) * (next_q - alpha * next_logp)
+        target_B = batch.rew_B + self.gamma * (1.0 - batch.terminated_B) * (next_q - alpha * next_logp)
 
         # Critic (sac_losses.critic_loss): 0.5 * sum_k mean_b (Q_k - target)^2.
         sa_BI = torch.cat([batch.obs_BO, batch.act_BA], -1)
@@ -193,5 +193,5 @@ class FusedSACUpdate:
         assert log_alpha.grad is not None
         log_alpha.grad.copy_(-(logp_B + L.target_entropy).mean())
         L.alpha_opt.step()
-        torch._foreach_lerp_(L._target_params, L._critic_params, cfg.tau)
+        torch._foreach_lerp_(L.target_params, L.online_params, self.tau)
         return torch.stack([c_loss, a_loss, alpha, q_KB.mean(), -logp_B.mean()])

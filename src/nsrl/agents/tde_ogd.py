@@ -30,6 +30,7 @@ from nsrl.agents.sac import OptimizerFactory, SACAgent, adam
 from nsrl.errors import UsageError
 from nsrl.optim.flat import FlatAdam
 from nsrl.optim.ogd import SlidingWindowOGD
+from nsrl.rollout import Rollout
 from nsrl.tde import TDEConfig, TDEModel, fit_tde
 from nsrl.tde.data import collect_policy_task_data
 from nsrl.tde.filter import VFilter
@@ -292,8 +293,6 @@ class TDEAgent(SACAgent):
     def _policy_rollout(self, env: Any, steps: int, seed: int, before_step: Any = None) -> np.ndarray:
         """``steps`` transitions of the exploring policy in ``env`` (tasks pinned by the caller,
         or by ``before_step()`` before each step)."""
-        from nsrl.experiments.rollout import Rollout  # lazy: experiments import the agents
-
         roll = Rollout(self, env, explore=True, learn=False)
         roll.reset(seed=seed)
         tau = np.empty((steps, self.model.tau_dim), dtype=np.float32)

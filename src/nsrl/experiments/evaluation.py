@@ -21,7 +21,6 @@ from nsrl.agents import Agent
 from nsrl.envs.nonstationary import find_nonstationary
 from nsrl.errors import UsageError
 from nsrl.experiments.config import RunConfig
-from nsrl.experiments.rollout import Transition, ZeroActionAgent, evaluate
 from nsrl.experiments.runner import (
     EVAL_SEED_OFFSET,
     EnvFactory,
@@ -32,6 +31,7 @@ from nsrl.experiments.runner import (
     load_run_config,
     load_trained,
 )
+from nsrl.rollout import Transition, ZeroActionAgent, evaluate
 
 
 def eval_seed(cfg: RunConfig, seed: int | None) -> int:

@@ -25,8 +25,8 @@ import torch
 
 from nsrl.errors import UsageError
 from nsrl.experiments.evaluation import eval_seed
-from nsrl.experiments.rollout import Transition, evaluate
 from nsrl.experiments.runner import EnvFactory, configure_torch, load_trained
+from nsrl.rollout import Transition, evaluate
 from nsrl.tde.filter import VFilter
 from nsrl.tde.networks import TDEModel
 from nsrl.tde.probe import ols_apply, ols_fit, r2_score

@@ -29,7 +29,7 @@ from nsrl.experiments import provenance
 from nsrl.experiments.checkpoint import env_state, load_env_state, load_latest, save_checkpoint
 from nsrl.experiments.config import RunConfig, dump_config, load_config
 from nsrl.experiments.logger import MetricsCSV, Progress, TensorBoard
-from nsrl.experiments.rollout import Rollout, evaluate
+from nsrl.rollout import Rollout, evaluate
 
 EnvFactory = Callable[[], gym.Env]
 EVAL_SEED_OFFSET = 1_000_003

@@ -18,6 +18,7 @@ import numpy as np
 
 from nsrl.envs.nonstationary import NonStationary, find_nonstationary
 from nsrl.errors import UsageError
+from nsrl.rollout import RandomActor, Rollout, Transition
 
 EnvSource = gym.Env | Callable[[], gym.Env]
 
@@ -98,29 +99,36 @@ def random_transitions(
     """
     obs_dim, act_dim, discrete = space_dims(env)
     env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
     out = np.empty((transitions, 2 * obs_dim + act_dim + 1), dtype=np.float32)
     hidden = np.empty((transitions, len(env.hidden_names)), dtype=np.float64)
     starts = np.zeros(transitions, dtype=bool)
-    t = 0
-    for m in range(transitions):
+    row = [0]
+
+    def pin_then_read_hidden() -> None:
         if before_step is not None:
             before_step()
-        a = env.action_space.sample()
-        hidden[m] = env.process.value.astype(np.float32)  # info["hidden"]; also right after a switch
-        obs2, r, terminated, truncated, _ = env.step(a)
-        out[m, :obs_dim] = np.asarray(obs, dtype=np.float32).reshape(-1)
-        out[m, obs_dim : obs_dim + act_dim] = _action_vector(a, act_dim, discrete)
-        out[m, obs_dim + act_dim] = float(r)
-        out[m, obs_dim + act_dim + 1 :] = np.asarray(obs2, dtype=np.float32).reshape(-1)
-        starts[m] = t == 0
-        t += 1
-        cut = episode_steps is not None and t >= episode_steps
-        if terminated or truncated or cut:
-            (obs, _), t = env.reset(), 0
-        else:
-            obs = obs2
+        hidden[row[0]] = env.process.value.astype(np.float32)  # info["hidden"]; also right after a switch
+
+    roll = Rollout(RandomActor(env), env, explore=True, learn=False, before_step=pin_then_read_hidden)
+    roll.reset(seed=seed)
+    for m in range(transitions):
+        row[0] = m
+        starts[m] = roll.episode_length == 0
+        t = roll.step()
+        out[m] = transition_row(t, obs_dim, act_dim, discrete)
+        if t.done or (episode_steps is not None and roll.episode_length >= episode_steps):
+            roll.reset()
     return out, hidden, starts
+
+
+def transition_row(t: Transition, obs_dim: int, act_dim: int, discrete: bool) -> np.ndarray:
+    """``tau = (s, a, r, s')`` of one step as TDE reads it (float32; a Discrete action one-hot)."""
+    row = np.empty(2 * obs_dim + act_dim + 1, dtype=np.float32)
+    row[:obs_dim] = np.asarray(t.obs, dtype=np.float32).reshape(-1)
+    row[obs_dim : obs_dim + act_dim] = _action_vector(t.action, act_dim, discrete)
+    row[obs_dim + act_dim] = t.reward
+    row[obs_dim + act_dim + 1 :] = np.asarray(t.next_obs, dtype=np.float32).reshape(-1)
+    return row
 
 
 def collect_task(

@@ -34,8 +34,8 @@ from torch import nn
 from nsrl.agents.base import Agent, SpaceSpec
 from nsrl.agents.baselines.gaussian import gaussian_nll, gaussian_params, kl_diag, rsample
 from nsrl.agents.buffers import Batch
-from nsrl.agents.networks import TanhGaussianActor, TwinQ
-from nsrl.agents.sac import SACConfig, SACLearner, adam, temperature_and_targets
+from nsrl.agents.sac import SACConfig, SACLearner
+from nsrl.agents.sac_core import SACCore, adam
 from nsrl.agents.sac_losses import actor_loss, critic_loss, soft_target
 from nsrl.agents.sequence_buffer import SequenceReplay
 from nsrl.errors import UsageError
@@ -121,7 +121,7 @@ class Decoder(nn.Module):
         return gaussian_nll(target, mean, log_std.exp())
 
 
-class LILACLearner:
+class LILACLearner(SACCore):
     """LILAC's networks and optimizers; :meth:`update` is one gradient step on runs of episodes."""
 
     STAT_NAMES = (*SACLearner.STAT_NAMES, "decoder_nll", "kl")
@@ -133,20 +133,9 @@ class LILACLearner:
         self.encoder = EpisodeEncoder(self.tau_dim, z, cfg.hidden_sizes)
         self.decoder = Decoder(o, a, z, cfg.hidden_sizes)
         self.prior = EpisodePrior(z, cfg.prior_hidden)
-        self.actor = TanhGaussianActor(o + z, a, sac.hidden_sizes)
-        self.critic = TwinQ(o + z, a, sac.hidden_sizes)
-        self.critic_target = TwinQ(o + z, a, sac.hidden_sizes)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
-        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(sac.init_alpha))))
-        self.target_entropy = -float(a) if sac.target_entropy is None else float(sac.target_entropy)
+        super().__init__(o + z, o + z, a, sac)
         model = [*self.encoder.parameters(), *self.decoder.parameters(), *self.prior.parameters()]
         self.model_opt = adam(model, cfg.model_lr or sac.lr)
-        self.actor_opt = adam(self.actor.parameters(), sac.lr)
-        self.critic_opt = adam(self.critic.parameters(), sac.lr)
-        self.alpha_opt = adam([self.log_alpha], sac.lr)
-        self._critic_params = list(self.critic.parameters())
-        self._target_params = list(self.critic_target.parameters())
 
     def update(
         self, tau_CEKT: torch.Tensor, terminated_CEK: torch.Tensor, length_CE: torch.Tensor
@@ -194,8 +183,7 @@ class LILACLearner:
         self.actor_opt.zero_grad(set_to_none=True)
         a_loss.backward()
         self.actor_opt.step()
-        temperature_and_targets(self.log_alpha, self.alpha_opt, logp_B, self.target_entropy,
-                                self._target_params, self._critic_params, self.sac.tau)
+        self.temperature_and_targets(logp_B, self.sac.tau)
         return torch.stack([c_loss.detach(), a_loss.detach(), alpha, q_mean, -logp_B.detach().mean(),
                             dec_nll.detach(), kl.detach()])
 

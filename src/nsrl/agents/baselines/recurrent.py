@@ -28,8 +28,8 @@ from torch import nn
 
 from nsrl.agents.base import Agent, SpaceSpec
 from nsrl.agents.buffers import Batch
-from nsrl.agents.networks import TanhGaussianActor, TwinQ
-from nsrl.agents.sac import SACConfig, SACLearner, adam, temperature_and_targets
+from nsrl.agents.sac import SACConfig, SACLearner
+from nsrl.agents.sac_core import SACCore
 from nsrl.agents.sac_losses import actor_loss, critic_loss, soft_target
 from nsrl.agents.sequence_buffer import SeqBatch, SequenceReplay
 from nsrl.errors import UsageError
@@ -109,7 +109,7 @@ def history_inputs(seq: SeqBatch) -> torch.Tensor:
     return torch.cat([first, rest], dim=1)
 
 
-class RecurrentSACLearner:
+class RecurrentSACLearner(SACCore):
     """Encoders, SAC heads on their features, optimizers, and one gradient step on windows."""
 
     STAT_NAMES = SACLearner.STAT_NAMES
@@ -120,21 +120,12 @@ class RecurrentSACLearner:
         self.actor_enc = HistoryEncoder(spec.obs_dim, in_dim, rec)
         self.critic_enc = HistoryEncoder(spec.obs_dim, in_dim, rec)
         self.critic_enc_target = HistoryEncoder(spec.obs_dim, in_dim, rec)
-        f = self.actor_enc.out_dim
-        self.actor = TanhGaussianActor(f, spec.act_dim, sac.hidden_sizes)
-        self.critic = TwinQ(f, spec.act_dim, sac.hidden_sizes)
-        self.critic_target = TwinQ(f, spec.act_dim, sac.hidden_sizes)
-        self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_enc_target.load_state_dict(self.critic_enc.state_dict())
-        self.critic_target.requires_grad_(False)
         self.critic_enc_target.requires_grad_(False)
-        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(sac.init_alpha))))
-        self.target_entropy = -float(spec.act_dim) if sac.target_entropy is None else sac.target_entropy
-        self.actor_opt = adam([*self.actor_enc.parameters(), *self.actor.parameters()], sac.lr)
-        self.critic_opt = adam([*self.critic_enc.parameters(), *self.critic.parameters()], sac.lr)
-        self.alpha_opt = adam([self.log_alpha], sac.lr)
-        self._online = [*self.critic_enc.parameters(), *self.critic.parameters()]
-        self._target = [*self.critic_enc_target.parameters(), *self.critic_target.parameters()]
+        f = self.actor_enc.out_dim
+        super().__init__(f, f, spec.act_dim, sac, actor_also=self.actor_enc.parameters(),
+                         critic_also=self.critic_enc.parameters(),
+                         target_also=self.critic_enc_target.parameters())
 
     def loss_mask(self, seq: SeqBatch) -> torch.Tensor:
         """``B x L`` booleans: the valid steps after the burn-in (the last ``seq_len - burn_in``
@@ -170,8 +161,7 @@ class RecurrentSACLearner:
         a_loss.backward()
         self.actor_opt.step()
 
-        temperature_and_targets(self.log_alpha, self.alpha_opt, logp_B, self.target_entropy, self._target,
-                                self._online, self.sac.tau)
+        self.temperature_and_targets(logp_B, self.sac.tau)
         return torch.stack([c_loss.detach(), a_loss.detach(), alpha, q_mean, -logp_B.detach().mean()])
 
     MODULES = ("actor_enc", "critic_enc", "critic_enc_target", "actor", "critic", "critic_target")

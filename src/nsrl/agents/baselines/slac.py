@@ -33,8 +33,8 @@ from nsrl.agents.base import Agent, SpaceSpec
 from nsrl.agents.baselines.gaussian import gaussian_nll, gaussian_params, kl_diag, rsample
 from nsrl.agents.baselines.recurrent import left_align
 from nsrl.agents.buffers import Batch
-from nsrl.agents.networks import TanhGaussianActor, TwinQ
-from nsrl.agents.sac import SACConfig, SACLearner, adam, temperature_and_targets
+from nsrl.agents.sac import SACConfig, SACLearner
+from nsrl.agents.sac_core import SACCore, adam
 from nsrl.agents.sac_losses import actor_loss, critic_loss, soft_target
 from nsrl.agents.sequence_buffer import SeqBatch, SequenceReplay
 from nsrl.errors import UsageError
@@ -149,7 +149,7 @@ def actor_history(obs_BLO: torch.Tensor, next_obs_BLO: torch.Tensor, act_BLA: to
     return torch.cat([x.flatten(1), act_BLA[:, 1:].flatten(1)], dim=1)
 
 
-class SLACLearner:
+class SLACLearner(SACCore):
     """The latent model, the critic on latents, the actor on histories, and their updates."""
 
     STAT_NAMES = (*SACLearner.STAT_NAMES, "obs_nll", "reward_nll", "kl")
@@ -159,19 +159,8 @@ class SLACLearner:
         self.model = LatentModel(spec.obs_dim, spec.act_dim, cfg)
         z = cfg.z1_dim + cfg.z2_dim
         hist = cfg.seq_len * spec.obs_dim + (cfg.seq_len - 1) * spec.act_dim
-        self.actor = TanhGaussianActor(hist, spec.act_dim, sac.hidden_sizes)
-        self.critic = TwinQ(z, spec.act_dim, sac.hidden_sizes)
-        self.critic_target = TwinQ(z, spec.act_dim, sac.hidden_sizes)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
-        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(sac.init_alpha))))
-        self.target_entropy = -float(spec.act_dim) if sac.target_entropy is None else sac.target_entropy
+        super().__init__(hist, z, spec.act_dim, sac)
         self.model_opt = adam(self.model.parameters(), cfg.model_lr)
-        self.actor_opt = adam(self.actor.parameters(), sac.lr)
-        self.critic_opt = adam(self.critic.parameters(), sac.lr)
-        self.alpha_opt = adam([self.log_alpha], sac.lr)
-        self._critic_params = list(self.critic.parameters())
-        self._target_params = list(self.critic_target.parameters())
         self._model_stats = torch.zeros(3)
 
     def model_step(self, seq: SeqBatch) -> None:
@@ -206,8 +195,7 @@ class SLACLearner:
         self.actor_opt.zero_grad(set_to_none=True)
         a_loss.backward()
         self.actor_opt.step()
-        temperature_and_targets(self.log_alpha, self.alpha_opt, logp_B, self.target_entropy,
-                                self._target_params, self._critic_params, self.sac.tau)
+        self.temperature_and_targets(logp_B, self.sac.tau)
         return torch.cat([torch.stack([c_loss.detach(), a_loss.detach(), alpha, q_mean,
                                        -logp_B.detach().mean()]), self._model_stats])
 

@@ -1,4 +1,4 @@
-"""The scripts and studies the docs quote: they run, and refuse bad input in one line."""
+"""The studies the docs quote: they run, and refuse bad input in one line."""
 
 import importlib.util
 import os
@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from conftest import FAST, PENDULUM, nsrl
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -20,40 +19,6 @@ def script(path: str, *args, check: bool = True) -> subprocess.CompletedProcess:
     if check and proc.returncode != 0:
         raise AssertionError(f"{path} {args} failed ({proc.returncode}):\n{proc.stderr}")
     return proc
-
-
-def test_summarize_runs_windows_a_real_run(tmp_path):
-    run = tmp_path / "run"
-    nsrl("train", *PENDULUM, "--steps", 300, "--seed", 0, "--out", run, *FAST)
-    span = script("scripts/summarize_runs.py", run, "--window", "0:300").stdout
-    assert "train return, steps 0-300" in span and re.search(r"\| `sac` \| 0 \| 300 \| -?\d+\.\d+ \|", span)
-    empty = script("scripts/summarize_runs.py", run, "--window", "300:400").stdout
-    assert "no rows in the span" in empty
-
-
-def fake_run(path: Path, agent: str, seed: int, train: list[float]) -> Path:
-    """A run folder with only what summarize_runs.py reads: 3 steps, train returns at steps 1-3."""
-    path.mkdir(parents=True)
-    (path / "config.toml").write_text(f'agent = "{agent}"\n[train]\nseed = {seed}\nsteps = 3\n')
-    rows = [f"{i + 1},{i},{r},1,train,{i}.0" for i, r in enumerate(train)]
-    rows.append(f"3,1,{train[-1] + 1},1,eval,3.0")
-    (path / "metrics.csv").write_text("step,episode,return,length,phase,wall_time\n" + "\n".join(rows) + "\n")
-    return path
-
-
-def test_summarize_runs_pairs_seeds_and_takes_the_differences(tmp_path):
-    spec = [("a", 0, [0.0, 10.0, 20.0]), ("b", 0, [0.0, 0.0, 30.0]), ("a", 1, [0.0, 0.0, 10.0]),
-            ("b", 1, [0.0, 0.0, 14.0]), ("a", 2, [0.0, 0.0, 0.0])]  # seed 2: no b run, no pair
-    runs = [fake_run(tmp_path / f"{agent}{seed}", agent, seed, train) for agent, seed, train in spec]
-    out = script("scripts/summarize_runs.py", *runs, "--paired", "a:b").stdout
-    # last third of 3 steps = steps 2-3: a0 15, b0 15, a1 5, b1 7 -> differences 0 and 2: 1.00 +- 1.00
-    assert "| 0 | 15.00 | 15.00 | +0.00 | 21.00 | 31.00 | +10.00 |" in out
-    assert "| 1 | 5.00 | 7.00 | +2.00 | 11.00 | 15.00 | +4.00 |" in out
-    assert "| mean ± SE | | | 1.00 ± 1.00 | | | 7.00 ± 3.00 |" in out and "| 2 |" not in out
-    assert re.search(r"\| `a` \| 0,1,2 \| 3 \| .* \| 1\.00 ± 0\.00 \|", out)  # train episodes 1 step long
-    copy = tmp_path / "copy"
-    bad = script("scripts/summarize_runs.py", runs[4], "--paired", "a:b", "--copy-to", copy, check=False)
-    assert bad.returncode == 2 and "no run of agent 'b'" in bad.stderr and not copy.exists()
 
 
 def pairing_r2(out: str) -> float:
@@ -77,9 +42,6 @@ def load(path: str):
 
 def test_scripts_refuse_bad_input_in_one_line(tmp_path):
     cases = [
-        ("scripts/summarize_runs.py", [tmp_path, "--window", "5:3"], "--window must be LO:HI"),
-        ("scripts/summarize_runs.py", [tmp_path, "--paired", "sac"], "--paired must be A:B"),
-        ("scripts/summarize_runs.py", [tmp_path, "--paired", "sac:sac"], "--paired must be A:B"),
         ("studies/pendulum_pairing.py", ["--hidden", "x=1:2"], "must name one of m, g, l"),
         ("studies/pendulum_pairing.py", ["--pairs", 0], "--pairs must be >= 1"),
         ("studies/hidden_in_obs.py", ["--env", "Pendulum-v1"], "must be an nsrl env"),

@@ -1,20 +1,20 @@
-"""The one loop in which an agent acts in an env (as SB3's ``collect_rollouts``).
+"""The one loop in which an actor acts in an env (as SB3's ``collect_rollouts``).
 
-Training (:mod:`nsrl.experiments.runner`), evaluation, the probes and the benchmarks all drive
-:class:`Rollout`; what each needs to see of the transitions it gets through a hook or the
-:class:`Transition` that :meth:`Rollout.step` returns, never by writing a loop of its own.
+Training (:mod:`nsrl.experiments.runner`), evaluation, the probes, the TDE's random-policy and
+on-policy collections and the benchmarks all drive :class:`Rollout`; what each needs to see of
+the transitions it gets through a hook or the :class:`Transition` that :meth:`Rollout.step`
+returns, never by writing a loop of its own. It sits below ``tde`` and ``agents`` (it imports
+neither): an actor is anything with the :class:`Actor` methods, an agent among them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
-
-from nsrl.agents import Agent
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,12 +43,26 @@ class Transition:
 Hook = Callable[[Transition], None]
 
 
+class Actor(Protocol):
+    """What :class:`Rollout` drives: :class:`nsrl.agents.Agent` is one, so are the actors below."""
+
+    def begin_episode(self, obs: Any, info: dict[str, Any]) -> None: ...
+
+    def act(self, explore: bool = True) -> Any: ...
+
+    def observe(self, action: Any, reward: float, next_obs: Any, terminated: bool, truncated: bool,
+                info: dict[str, Any], learn: bool = True) -> None: ...
+
+    def update(self) -> None: ...
+
+
 class Rollout:
     """An agent in an env: ``reset`` starts an episode, ``step`` takes one env step.
 
     ``explore`` picks stochastic (and, before learning starts, uniform random) actions;
     ``learn`` stores transitions and runs the agent's due gradient steps after each one. Every
-    hook is called with every :class:`Transition`.
+    hook is called with every :class:`Transition`; ``before_step``, if given, before each step's
+    action is chosen (e.g. to pin the env's next task).
 
     Example:
         >>> roll = Rollout(agent, env, explore=False, learn=False)  # doctest: +SKIP
@@ -56,11 +70,13 @@ class Rollout:
     """
 
     def __init__(
-        self, agent: Agent, env: gym.Env, *, explore: bool, learn: bool, hooks: Sequence[Hook] = ()
+        self, agent: Actor, env: gym.Env, *, explore: bool, learn: bool, hooks: Sequence[Hook] = (),
+        before_step: Callable[[], None] | None = None,
     ) -> None:
         self.agent, self.env = agent, env
         self.explore, self.learn = explore, learn
         self.hooks = list(hooks)
+        self.before_step = before_step
         self.episode_return, self.episode_length = 0.0, 0
         self._obs: Any = None
         self._info: dict[str, Any] = {}
@@ -73,6 +89,8 @@ class Rollout:
 
     def step(self) -> Transition:
         """One env step: act, step the env, let the agent observe (and learn), call the hooks."""
+        if self.before_step is not None:
+            self.before_step()
         action = self.agent.act(explore=self.explore)
         next_obs, reward, terminated, truncated, next_info = self.env.step(action)
         reward = float(reward)
@@ -97,14 +115,14 @@ class Rollout:
 
 
 def evaluate(
-    agent: Agent, env: gym.Env, episodes: int, hooks: Sequence[Hook] = ()
+    agent: Actor, env: gym.Env, episodes: int, hooks: Sequence[Hook] = ()
 ) -> list[tuple[float, int]]:
     """Deterministic-policy episodes; ``(return, length)`` per episode. Learns nothing."""
     roll = Rollout(agent, env, explore=False, learn=False, hooks=hooks)
     return [roll.episode() for _ in range(episodes)]
 
 
-class ZeroActionAgent(Agent):
+class ZeroActionAgent:
     """The do-nothing policy (all-zero actions): what an agent gets by learning nothing.
 
     On ``nsrl/Minitaur-v0`` the zero action runs the env's reference trot unchanged.
@@ -122,17 +140,20 @@ class ZeroActionAgent(Agent):
     def act(self, explore: bool = True) -> np.ndarray:
         return self.zero
 
-    def observe(self, action, reward, next_obs, terminated, truncated, info, learn=True) -> None:  # type: ignore[override]
+    def observe(self, action, reward, next_obs, terminated, truncated, info, learn=True) -> None:  # type: ignore[no-untyped-def]
         pass
 
     def update(self) -> None:
         pass
 
-    def stats(self) -> dict[str, float]:
-        return {}
 
-    def state_dict(self) -> dict[str, Any]:
-        return {}
+class RandomActor(ZeroActionAgent):
+    """Uniform random actions, ``env.action_space.sample()`` (seed the space for a fixed stream)."""
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        del state
+    name = "random"
+
+    def __init__(self, env: gym.Env) -> None:
+        self.space = env.action_space
+
+    def act(self, explore: bool = True) -> Any:
+        return self.space.sample()
