@@ -8,6 +8,7 @@ agent conditions its policy on besides the observation (nothing for ``sac``, the
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -85,6 +86,11 @@ class Context(ABC):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         del state
+
+    def fork(self) -> Context:
+        """A context that reads transitions as this one does, with running state of its own (for an
+        actor that acts beside the training agent, e.g. to collect data)."""
+        return copy.deepcopy(self)
 
 
 class NoContext(Context):

@@ -7,6 +7,7 @@ besides the observation). ``sac`` and ``oracle`` differ only in their context.
 
 from __future__ import annotations
 
+import copy
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -160,6 +161,14 @@ class SACAgent(Agent):
         return np.concatenate([np.asarray(obs, dtype=np.float32).reshape(-1), ctx]).astype(
             np.float32, copy=False
         )
+
+    def acting_copy(self) -> SACAgent:
+        """An actor that acts exactly as this agent would now (the same networks, a fork of its
+        context) with acting state of its own, so that data collected with it (``learn=False``)
+        leaves this agent's episode, context, buffer and learner as they were."""
+        twin = copy.copy(self)
+        twin.context = self.context.fork()
+        return twin
 
     def numerics(self) -> dict[str, Any]:
         return {"sac.update": self.cfg.update, "sac.matmul": self.cfg.matmul,

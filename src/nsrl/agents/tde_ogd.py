@@ -14,6 +14,7 @@ training (``tde.refit_at``) and its fit collects the fixed tasks in a switching 
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from collections.abc import Iterable
@@ -172,6 +173,12 @@ class TDEContext(Context):
         v = self.model.infer_v(obs, act, rew, next_obs)
         return v if self.filter is None else self.filter.update(v)
 
+    def fork(self) -> TDEContext:
+        """The same encoder (shared, read-only here), a filter of its own."""
+        twin = copy.copy(self)
+        twin.filter = copy.deepcopy(self.filter)
+        return twin
+
     def refitted(self) -> None:
         """The model was fitted again: the filter takes its new noise level (and starts afresh)."""
         self.filter = self._new_filter()
@@ -272,13 +279,11 @@ class TDEAgent(SACAgent):
         t0 = time.perf_counter()
         k = len(self.refits)
         seed = int(np.random.default_rng([self._seed, 0x2EF1, k]).integers(0, 2**31 - 1))
-        acting = (self._obs, self._ctx, self._act, self._aug, self._last, self.tde_context.filter)
         assert self._make_env is not None
         data = collect_policy_task_data(
             self._make_env, self.refit_cfg.tasks, self.refit_cfg.transitions, seed, self._policy_rollout,
             switch_prob=self.refit_cfg.task_switch_prob,
         )
-        self._obs, self._ctx, self._act, self._aug, self._last, self.tde_context.filter = acting
         report = refit_tde(self.model, data, self.refit_cfg, seed)
         self.tde_context.refitted()
         self._reencode_buffer()
@@ -293,7 +298,7 @@ class TDEAgent(SACAgent):
     def _policy_rollout(self, env: Any, steps: int, seed: int, before_step: Any = None) -> np.ndarray:
         """``steps`` transitions of the exploring policy in ``env`` (tasks pinned by the caller,
         or by ``before_step()`` before each step)."""
-        roll = Rollout(self, env, explore=True, learn=False)
+        roll = Rollout(self.acting_copy(), env, explore=True, learn=False)
         roll.reset(seed=seed)
         tau = np.empty((steps, self.model.tau_dim), dtype=np.float32)
         for m in range(steps):
