@@ -120,3 +120,18 @@ def test_runs_reached_through_links_count_once(tmp_path):
     (tmp_path / "all" / "again").symlink_to(tmp_path / "all" / "sac-s1", target_is_directory=True)
     (group,) = aggregate(tmp_path / "all")["groups"]
     assert group["n"] == 3 and sorted(group["seeds"]) == [0, 1, 2]
+
+
+def test_bookkeeping_keys_do_not_split_and_a_failed_pairing_says_what_splits(tmp_path):
+    for seed in range(2):
+        fake_run(tmp_path / f"sac-s{seed}", "sac", seed, [-9, 1.0, 1.0])
+        fake_run(tmp_path / f"oracle-s{seed}", "oracle", seed, [-9, 2.0, 2.0])
+    cfg = (tmp_path / "oracle-s1" / "config.toml").read_text()
+    (tmp_path / "oracle-s1" / "config.toml").write_text(cfg.replace("checkpoint_every = ", "checkpoint_every = 7"))
+    res = aggregate(tmp_path, paired=("sac", "oracle"))
+    assert res["keys"] == ["agent"] and res["paired"][0]["n"] == 2  # checkpoint_every splits nothing
+    split = tmp_path / "split"
+    fake_run(split / "sac-s0", "sac", 0, [-9, 1.0, 1.0], steps=300)
+    fake_run(split / "oracle-s0", "oracle", 0, [-9, 2.0, 2.0], steps=600)
+    with pytest.raises(UsageError, match=r"their runs differ in train.steps: 300 against 600"):
+        aggregate(split, paired=("sac", "oracle"))

@@ -170,3 +170,33 @@ def test_every_help_page_prints(capsys):
             main([*argv, "--help"])
         assert e.value.code == 0, argv
         assert "usage:" in capsys.readouterr().out
+
+
+def test_out_that_is_a_file_or_a_folder_of_other_files_is_refused_and_kept(tmp_path):
+    file = tmp_path / "notes.txt"
+    file.write_text("mine")
+    p = nsrl("train", *PENDULUM, "--steps", 200, "--out", file, *FAST, check=False)
+    assert p.returncode == 2 and "is a file, not a folder" in p.stderr and file.read_text() == "mine"
+    folder = tmp_path / "things"
+    folder.mkdir()
+    (folder / "a.txt").write_text("keep")
+    for extra in ([], ["--force"]):
+        p = nsrl("train", *PENDULUM, "--steps", 200, "--out", folder, *FAST, *extra, check=False)
+        assert p.returncode == 2 and "holds other files but no run" in p.stderr
+        assert sorted(x.name for x in folder.iterdir()) == ["a.txt"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    nsrl("train", *PENDULUM, "--steps", 200, "--out", empty, *FAST)  # an empty folder is fine
+
+
+def test_misspelt_env_id_gets_a_did_you_mean(tmp_path):
+    p = nsrl("train", "--env", "nsrl/Nav2d-v0", "--steps", 100, "--out", tmp_path / "r", check=False)
+    assert p.returncode == 2 and "did you mean 'nsrl/Nav2D-v0'?" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
+
+
+def test_reproduce_dry_run_needs_no_out_and_a_real_run_does():
+    p = nsrl("reproduce", "fig5", "--budget", "smoke", "--dry-run")
+    assert "fig5 nav2d: 18 runs" in p.stdout
+    p = nsrl("reproduce", "fig5", "--budget", "smoke", check=False)
+    assert p.returncode == 2 and "reproduce needs --out DIR" in p.stderr

@@ -55,7 +55,10 @@ def test_resume_with_more_steps_extends_a_finished_run(tmp_path):
     assert [r[0] for r in table(run)] == ["200", "400"]
     p = nsrl("train", "--resume", run, "--steps", 300, check=False)
     assert p.returncode == 2 and "can only grow" in p.stderr
-    nsrl("train", "--resume", run, "--steps", 800)
+    done = nsrl("train", "--resume", run)
+    assert "is already done (400 of 400 steps)" in done.stderr
+    went_on = nsrl("train", "--resume", run, "--steps", 800)
+    assert "at step 400 of 800" in went_on.stderr
     assert [r[1] for r in table(run)] == ["0", "1", "2", "3"]
     assert "steps = 800" in (run / "config.toml").read_text()
     # Each start and resume is on record: the commit that ran and the command line.

@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("reproduce", help="the paper's figures 3, 4, 5, 7, 8: runs, PNG, CSV and claims")
     rp.add_argument("figures", nargs="+", metavar="FIGURE", help="fig3, fig4, fig5, fig7, fig8 or all")
     rp.add_argument("--budget", required=True, help="smoke (minutes), small (hours on 2 cores) or full")
-    rp.add_argument("--out", type=Path, required=True, help="the folder of the figures and their runs")
+    rp.add_argument("--out", type=Path, help="the folder of the figures and their runs (--dry-run: optional)")
     rp.add_argument("--backend", default="local", help="local (a process pool) or ray (Ray tasks)")
     rp.add_argument("--workers", type=int, help="runs at a time (default: one per core)")
     rp.add_argument("--address", help="a Ray cluster's address (--backend ray)")
@@ -259,9 +259,11 @@ def cmd_aggregate(a: argparse.Namespace) -> int:
 def cmd_reproduce(a: argparse.Namespace) -> int:
     from nsrl.experiments.reproduce import CONFIG_DIR, describe, reproduce
 
-    if a.dry_run:
-        print("\n".join(describe(a.figures, a.budget, a.out, a.configs or CONFIG_DIR)))
+    if a.dry_run:  # without --out, as if into a new folder
+        print("\n".join(describe(a.figures, a.budget, a.out or Path("OUT"), a.configs or CONFIG_DIR)))
         return 0
+    if a.out is None:
+        raise UsageError("reproduce needs --out DIR (or --dry-run)")
     result = reproduce(a.figures, a.budget, a.out, backend=a.backend, workers=a.workers, address=a.address,
                        config_dir=a.configs or CONFIG_DIR, echo=lambda line: print(line, flush=True),
                        live=sys.stdout.isatty(), command=shlex.join(["nsrl", *a.argv]))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import importlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -162,7 +163,9 @@ def make_env(
 
 def _gym_make(env_id: str, kwargs: dict[str, Any]) -> gym.Env:
     if env_id not in gym.registry:
-        raise UsageError(f"unknown env {env_id!r}; `nsrl envs` lists nsrl's, or use a gymnasium id")
+        close = difflib.get_close_matches(env_id, [*NSRL_ENVS, *gym.registry], n=1, cutoff=0.8)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise UsageError(f"unknown env {env_id!r}{hint} (`nsrl envs` lists nsrl's, or use a gymnasium id)")
     try:
         return gym.make(env_id, **kwargs)
     except TypeError as e:

@@ -53,6 +53,10 @@ def find_runs(root: Path) -> list[Path]:
     return runs
 
 
+#: Settings that change how a run is kept, not what it learns: they never split groups.
+BOOKKEEPING = frozenset({"train.checkpoint_every", "train.log_every"})
+
+
 def flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     """Dotted keys of a nested config; lists become tuples so they can be compared and grouped."""
     out: dict[str, Any] = {}
@@ -151,7 +155,7 @@ def aggregate(root: Path, window: tuple[int, int] | None = None,
     every_key = sorted({k for c in configs.values() for k in c})
     # A key names groups where runs that have it disagree on it (a key only some runs have, e.g.
     # another agent's section, does not split runs that agree on it).
-    keys = [k for k in every_key if k != "train.seed"
+    keys = [k for k in every_key if k != "train.seed" and k not in BOOKKEEPING
             and len({repr(c[k]) for c in configs.values() if k in c}) > 1]
     per_run = []
     for r in runs:
@@ -223,8 +227,22 @@ def paired_differences(per_run: list[dict[str, Any]], keys: list[str], pair: tup
                            "diffs": d.tolist()}  # per seed, in the order of "seeds"
         out.append(row)
     if not out:
-        raise UsageError(f"--paired {a_name}:{b_name}: no seed has a finished run of both agents")
+        raise UsageError(f"--paired {a_name}:{b_name}: no seed has a finished run of both agents"
+                         + _what_splits(per_run, others, a_name, b_name))
     return out
+
+
+def _what_splits(per_run: list[dict[str, Any]], keys: list[str], a_name: str, b_name: str) -> str:
+    """The settings on which every run of agent A differs from every run of agent B, said."""
+    def values(agent: str, k: str) -> set[str]:
+        return {repr(_jsonable(i["values"][k])) for i in per_run if i["values"]["agent"] == agent}
+
+    split = [k for k in keys if not values(a_name, k) & values(b_name, k)]
+    if not split:
+        return " (their runs share settings but no finished seed)"
+    said = "; ".join(f"{k}: {', '.join(sorted(values(a_name, k)))} against "
+                     f"{', '.join(sorted(values(b_name, k)))}" for k in split[:3])
+    return f"; their runs differ in {said}"
 
 
 def write_tidy_csv(result: dict[str, Any], path: Path) -> Path:

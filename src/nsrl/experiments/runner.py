@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import shutil
 import statistics
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -275,8 +276,12 @@ def check_trainable(cfg: RunConfig, make: EnvFactory | None) -> None:
 
 def start(cfg: RunConfig, out: Path, force: bool = False, make: EnvFactory | None = None) -> Path:
     """Start a new run in ``out``. Validates everything before writing anything."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} is a file, not a folder")
     if holds_run(out) and not force:
         raise UsageError(f"{out} already holds a run; use --force to overwrite or --resume to go on")
+    if out.is_dir() and not holds_run(out) and any(out.iterdir()):
+        raise UsageError(f"{out} holds other files but no run; give a new or empty folder")
     validate(cfg)
     check_trainable(cfg, make)
     run = Run(cfg, out, make)
@@ -309,11 +314,22 @@ def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) 
     run = Run(cfg, out, make, resuming=True)
     state = load_latest(out / "checkpoints")
     if state is not None and state["loop"]["step"] >= cfg.train.steps:
+        say(f"{out} is already done ({state['loop']['step']} of {cfg.train.steps} steps); "
+            "--steps N with a higher N extends it")
         return out  # nothing left to do
     if steps is not None:
         (out / "config.toml").write_text(dump_config(cfg))
     provenance.record(out, "resume", run.numerics())
+    if state is None:
+        say(f"resuming {out}: no checkpoint yet, so from step 0 of {cfg.train.steps}")
+    else:
+        say(f"resuming {out} at step {state['loop']['step']} of {cfg.train.steps}")
     return run.train(resume_state=state)
+
+
+def say(line: str) -> None:
+    """A status line for the user (stderr, beside the progress display)."""
+    print(line, file=sys.stderr, flush=True)
 
 
 def load_run_config(out: Path) -> RunConfig:
