@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import csv
-import subprocess
 import sys
 import time
 from datetime import UTC, datetime
@@ -14,6 +13,7 @@ from typing import Any
 import gymnasium as gym
 
 from nsrl.agents import Agent
+from nsrl.experiments import provenance
 from nsrl.rollout import Rollout
 
 
@@ -36,11 +36,7 @@ def timed_steps(agent: Agent, env: gym.Env, learning_starts: int, steps: int) ->
 
 def git_sha() -> str:
     """The checkout's short HEAD, or ``unknown`` outside a git checkout."""
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              check=True, cwd=Path(__file__).resolve().parent).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    return provenance.git_sha() or "unknown"
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]], **meta: Any) -> None:

@@ -126,8 +126,8 @@ def test_bookkeeping_keys_do_not_split_and_a_failed_pairing_says_what_splits(tmp
     for seed in range(2):
         fake_run(tmp_path / f"sac-s{seed}", "sac", seed, [-9, 1.0, 1.0])
         fake_run(tmp_path / f"oracle-s{seed}", "oracle", seed, [-9, 2.0, 2.0])
-    cfg = (tmp_path / "oracle-s1" / "config.toml").read_text()
-    (tmp_path / "oracle-s1" / "config.toml").write_text(cfg.replace("checkpoint_every = ", "checkpoint_every = 7"))
+    path = tmp_path / "oracle-s1" / "config.toml"
+    path.write_text(path.read_text().replace("checkpoint_every = ", "checkpoint_every = 7"))
     res = aggregate(tmp_path, paired=("sac", "oracle"))
     assert res["keys"] == ["agent"] and res["paired"][0]["n"] == 2  # checkpoint_every splits nothing
     split = tmp_path / "split"

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,8 @@ from nsrl.experiments.runner import load_trained, start
 from nsrl.rollout import evaluate
 from nsrl.tde.probe import ols_apply, probe, r2_score, v_readout
 
-SHIPPED = Path(__file__).resolve().parents[2] / "results" / "nav2d_tde"
+#: The shipped 30k-step ``tde-ogd`` curves (package data; results/nav2d_tde links to them).
+SHIPPED = Path(str(resources.files("nsrl") / "data" / "demo"))
 EPISODE_SEED = 2024
 
 
@@ -72,7 +74,7 @@ def track_current(run: Path, episodes: int) -> dict[str, Any]:
 
 
 def shipped_curves(edges: np.ndarray) -> np.ndarray | None:
-    """The shipped ``tde-ogd`` train curves, binned on ``edges`` (None outside a source checkout)."""
+    """The shipped ``tde-ogd`` train curves, binned on ``edges``."""
     paths = sorted(SHIPPED.glob("tde-ogd-s*.csv"))
     curves = [binned_curve(*read_metrics_file(path), edges) for path in paths]
     return np.vstack(curves) if curves else None

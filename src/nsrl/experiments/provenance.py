@@ -50,6 +50,11 @@ def _git(*args: str) -> str | None:
     return proc.stdout.strip() if proc.returncode == 0 else None
 
 
+def git_sha(short: bool = True) -> str | None:
+    """The commit of the nsrl source that runs (None outside a git checkout, e.g. from a wheel)."""
+    return _git("rev-parse", *(["--short"] if short else []), "HEAD")
+
+
 def provenance(event: str, numerics: dict[str, Any] | None = None) -> dict[str, Any]:
     """The record for ``event`` (see the module docstring); ``numerics`` is the run's own part
     of what it computes in, recorded beside the CPU's (:func:`nsrl.hardware.numerics`)."""

@@ -30,11 +30,11 @@ import json
 import math
 import platform
 import shlex
-import subprocess
 import time
 import tomllib
 import warnings
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +45,7 @@ from nsrl.errors import UsageError
 from nsrl.experiments.aggregate import BOOTSTRAP_REPS, finished, read_rows, run_score, summary
 from nsrl.experiments.config import read_settings
 from nsrl.experiments.figures import binned_curve
+from nsrl.experiments.provenance import git_sha
 from nsrl.experiments.provenance import read as read_provenance
 from nsrl.experiments.sweep import (
     SweepRun,
@@ -58,7 +59,8 @@ from nsrl.experiments.sweep import (
 )
 
 BUDGETS = ("smoke", "small", "full")
-CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs" / "paper"
+#: The paper's sweep files, shipped in the package (``configs/paper`` in a checkout links here).
+CONFIG_DIR = Path(str(resources.files("nsrl") / "data" / "paper"))
 UNCERTAINTY_ORDER = ("low", "mid", "high")
 GRID_KEYS = ("agent", "env.dynamics", "env.uncertainty", "train.seed")
 MARKER = "reproduce.toml"
@@ -613,11 +615,7 @@ def provenance(scores: list[RunScore]) -> dict[str, Any]:
 
 
 def git_head() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=CONFIG_DIR, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    return git_sha() or "unknown"
 
 
 def figure_markdown(fig: Figure, budget: str, scores: list[RunScore], table: list[dict[str, Any]],
