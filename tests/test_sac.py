@@ -133,15 +133,16 @@ def test_oracle_sees_scaled_hidden_and_sac_does_not():
 
 @pytest.mark.slow
 def test_sac_learns_pendulum():
-    """SAC at its defaults reaches a good Pendulum return within 6k steps (random: ~ -1200)."""
+    """SAC at its defaults but 64-unit layers (the same fused update, a quarter of the cost) reaches
+    a good Pendulum return within 8k steps (random: ~ -1200; seeds 0 and 1 gave -127 and -146)."""
     torch.manual_seed(0)
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     env = make_env("Pendulum-v1", hidden=["m=1.0:1.0001"], dynamics=0.0)
-    agent = SACAgent(SpaceSpec.from_env(env), SACConfig(), 0)
+    agent = SACAgent(SpaceSpec.from_env(env), SACConfig(hidden_sizes=[64, 64]), 0)
     obs, info = env.reset(seed=0)
     agent.begin_episode(obs, info)
     returns, ret = [], 0.0
-    for _ in range(6000):
+    for _ in range(8000):
         a = agent.act()
         obs, r, term, trunc, info = env.step(a)
         agent.observe(a, r, obs, term, trunc, info)

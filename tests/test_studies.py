@@ -1,8 +1,11 @@
 """The studies the docs quote: they run, and refuse bad input in one line."""
 
+import contextlib
 import importlib.util
+import io
 import os
 import re
+import runpy
 import subprocess
 import sys
 from pathlib import Path
@@ -40,7 +43,23 @@ def load(path: str):
     return module
 
 
-def test_scripts_refuse_bad_input_in_one_line(tmp_path):
+def study_in_process(path: str, *args) -> subprocess.CompletedProcess:
+    """A study run as ``python STUDY ARGS`` would run it, in this process (no torch import to pay)."""
+    out, err = io.StringIO(), io.StringIO()
+    saved = sys.argv, list(sys.path)
+    sys.argv, sys.path[:0] = [str(ROOT / path), *map(str, args)], [str((ROOT / path).parent)]
+    code = 0
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            runpy.run_path(str(ROOT / path), run_name="__main__")
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    finally:
+        sys.argv, sys.path[:] = saved[0], saved[1]
+    return subprocess.CompletedProcess([path, *args], code, out.getvalue(), err.getvalue())
+
+
+def test_studies_refuse_bad_input_in_one_line(tmp_path):
     cases = [
         ("studies/pendulum_pairing.py", ["--hidden", "x=1:2"], "must name one of m, g, l"),
         ("studies/pendulum_pairing.py", ["--pairs", 0], "--pairs must be >= 1"),
@@ -52,7 +71,7 @@ def test_scripts_refuse_bad_input_in_one_line(tmp_path):
         ("studies/minitaur_gap.py", ["--seed", -1], "--seed >= 0"),
     ]
     for path, args, message in cases:
-        p = script(path, *args, check=False)
+        p = study_in_process(path, *args)
         assert p.returncode == 2, (path, args, p.stderr)
         lines = p.stderr.strip().splitlines()
         assert len(lines) == 1 and message in lines[0] and p.stdout == "", (path, args, p.stderr)

@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def run(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env, timeout=600)
-    assert proc.returncode == 0, f"{cmd} failed ({proc.returncode}):\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
+    said = proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert proc.returncode == 0, f"{cmd} failed ({proc.returncode}): {said}"
     return proc
 
 

@@ -257,6 +257,7 @@ def cmd_aggregate(a: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
+    from nsrl.experiments.provenance import portable_argv
     from nsrl.experiments.reproduce import CONFIG_DIR, describe, reproduce
 
     if a.dry_run:  # without --out, as if into a new folder
@@ -266,7 +267,7 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
         raise UsageError("reproduce needs --out DIR (or --dry-run)")
     result = reproduce(a.figures, a.budget, a.out, backend=a.backend, workers=a.workers, address=a.address,
                        config_dir=a.configs or CONFIG_DIR, echo=lambda line: print(line, flush=True),
-                       live=sys.stdout.isatty(), command=shlex.join(["nsrl", *a.argv]))
+                       live=sys.stdout.isatty(), command=shlex.join(portable_argv(["nsrl", *a.argv])))
     return 1 if result["failed"] else 0
 
 

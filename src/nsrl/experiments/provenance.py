@@ -50,6 +50,28 @@ def _git(*args: str) -> str | None:
     return proc.stdout.strip() if proc.returncode == 0 else None
 
 
+def portable_path(path: str | Path) -> str:
+    """``path`` as a reader elsewhere can use it: relative to the working folder when under it, a
+    file of the installed package as ``nsrl/...``; otherwise as given."""
+    p = Path(path)
+    if not p.is_absolute():
+        return str(path)
+    for base in (Path.cwd(), SOURCE_DIR.parent):
+        try:
+            return str(p.resolve().relative_to(base.resolve()))
+        except ValueError:
+            continue
+    return str(path)
+
+
+def portable_argv(argv: list[str]) -> list[str]:
+    """The command line with the program's name for its path and every absolute path argument made
+    portable (:func:`portable_path`), so that no committed record holds a machine's folders."""
+    if not argv:
+        return []
+    return [Path(argv[0]).name, *(portable_path(a) if a.startswith("/") else a for a in argv[1:])]
+
+
 def git_sha(short: bool = True) -> str | None:
     """The commit of the nsrl source that runs (None outside a git checkout, e.g. from a wheel)."""
     return _git("rev-parse", *(["--short"] if short else []), "HEAD")
@@ -70,7 +92,7 @@ def provenance(event: str, numerics: dict[str, Any] | None = None) -> dict[str, 
         "gymnasium": gymnasium.__version__,
         "python": platform.python_version(),
         "host": platform.node(),
-        "argv": sys.argv,
+        "argv": portable_argv(sys.argv),
         "numerics": {**hardware.numerics(), **(numerics or {})},
     }
 

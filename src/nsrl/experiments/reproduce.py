@@ -45,7 +45,7 @@ from nsrl.errors import UsageError
 from nsrl.experiments.aggregate import BOOTSTRAP_REPS, finished, read_rows, run_score, summary
 from nsrl.experiments.config import read_settings
 from nsrl.experiments.figures import binned_curve
-from nsrl.experiments.provenance import git_sha
+from nsrl.experiments.provenance import git_sha, portable_path
 from nsrl.experiments.provenance import read as read_provenance
 from nsrl.experiments.sweep import (
     SweepRun,
@@ -477,7 +477,7 @@ def write_figure(fig: Figure, budget: str, panels: dict[str, list[SweepRun]], ou
                   [[g["panel"], g["dynamics"], g["uncertainty"], g["agent"], g["train"]["n"],
                     " ".join(map(str, g["seeds"])), g["train"]["mean"], g["train"]["iqm"],
                     *g["train"]["ci95"], g["eval"]["mean"], *g["eval"]["ci95"]] for g in table])
-    files = [str(sweep_file(config_dir, budget, fig.name, p)) for p in fig.panels]
+    files = [portable_path(sweep_file(config_dir, budget, fig.name, p)) for p in fig.panels]
     md.write_text(figure_markdown(fig, budget, scores, table, command, elapsed, files))
     return {"png": str(png), "csv": str(csv_path), "md": str(md)}
 
