@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nsrl.experiments import stats
 from nsrl.experiments.figures import plot_runs
 
 
@@ -48,12 +49,6 @@ def mean_se(xs: list[float]) -> str:
         return "-"
     se = statistics.stdev(xs) / len(xs) ** 0.5 if len(xs) > 1 else float("nan")
     return f"{statistics.fmean(xs):.2f} ± {se:.2f}"
-
-
-def bootstrap_ci(diffs: np.ndarray, seed: int = 0, n: int = 10_000) -> tuple[float, float]:
-    rng = np.random.default_rng(seed)
-    means = rng.choice(diffs, size=(n, len(diffs)), replace=True).mean(axis=1)
-    return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
             cells = []
             for key in ("train", "eval"):
                 d = np.array([a[key] - b[key] for a, b in pairs])
-                lo, hi = bootstrap_ci(d)
+                lo, hi = stats.interval(d)
                 cells += [mean_se(list(d)), f"[{lo:+.2f}, {hi:+.2f}]"]
             lines.append(f"| {g} | {len(pairs)} | " + " | ".join(cells) + " |")
     (args.out / "summary.md").write_text("\n".join(lines) + "\n")

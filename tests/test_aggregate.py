@@ -8,8 +8,9 @@ import pytest
 from conftest import nsrl
 
 from nsrl.errors import UsageError
-from nsrl.experiments.aggregate import aggregate, bootstrap_ci, iqm, parse_window
+from nsrl.experiments.aggregate import aggregate, parse_window
 from nsrl.experiments.config import RunConfig, dump_config
+from nsrl.experiments.stats import interval, iqm
 
 
 def fake_run(folder, agent, seed, returns, uncertainty="high", steps=300):
@@ -29,9 +30,9 @@ def fake_run(folder, agent, seed, returns, uncertainty="high", steps=300):
 def test_iqm_and_bootstrap():
     assert iqm(np.array([1.0, 2, 3])) == 2.0  # under 4 seeds nothing is cut
     assert iqm(np.array([100.0, 1, 2, 3, -50, 2, 2, 3])) == pytest.approx(np.mean([2, 2, 2, 3]))
-    lo, hi = bootstrap_ci(np.array([1.0, 2, 3, 4]), np.mean)
+    lo, hi = interval(np.array([1.0, 2, 3, 4]))
     assert 1 <= lo < 2.5 < hi <= 4
-    assert all(np.isnan(bootstrap_ci(np.array([1.0]), np.mean)))
+    assert all(np.isnan(interval(np.array([1.0]))))
 
 
 def test_groups_scores_and_paired_differences(tmp_path):

@@ -138,7 +138,7 @@ def test_demo_picture_of_v_against_the_true_hidden_value(tmp_path):
     assert track["names"] == ["m"] and track["true"].shape == track["read"].shape == (400, 1)
     assert np.all((track["true"] >= 0.5) & (track["true"] <= 2.0)) and np.isfinite(track["r2"]).all()
     png = tmp_path / "demo.png"
-    draw(track, run, png, "test")
+    draw(track, run, png, "test", 100)
     assert png.stat().st_size > 10_000
 
 

@@ -6,6 +6,7 @@ import csv
 import math
 import re
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -175,7 +176,7 @@ def test_progress_counts_runs_and_draws_a_live_display():
         assert "0/2 done, 1 running" in text and "running run-x" in text
 
 
-SHIPPED = sorted((CONFIG_DIR.parent / "sweeps").glob("*.toml"))
+SHIPPED = sorted((Path(__file__).resolve().parents[1] / "configs" / "sweeps").glob("*.toml"))
 
 
 def test_the_results_sweep_files_are_there():

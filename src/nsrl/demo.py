@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from importlib import resources
 from pathlib import Path
@@ -27,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from nsrl.experiments import stats
 from nsrl.experiments.config import RunConfig
 from nsrl.experiments.figures import binned_curve, read_metrics, read_metrics_file
 from nsrl.experiments.probes import CodeLog
@@ -37,6 +39,12 @@ from nsrl.tde.probe import ols_apply, probe, r2_score, v_readout
 #: The shipped 30k-step ``tde-ogd`` curves (package data; results/nav2d_tde links to them).
 SHIPPED = Path(str(resources.files("nsrl") / "data" / "demo"))
 EPISODE_SEED = 2024
+
+
+def nsrl_command() -> str:
+    """How to call ``nsrl`` from here: the script beside this Python if there is one (a venv)."""
+    beside = Path(sys.executable).parent / "nsrl"
+    return str(beside) if beside.is_file() else "nsrl"
 
 
 def demo_config(steps: int) -> RunConfig:
@@ -80,7 +88,7 @@ def shipped_curves(edges: np.ndarray) -> np.ndarray | None:
     return np.vstack(curves) if curves else None
 
 
-def draw(track: dict[str, Any], run: Path, png: Path, title: str) -> None:
+def draw(track: dict[str, Any], run: Path, png: Path, title: str, learning_starts: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -112,14 +120,18 @@ def draw(track: dict[str, Any], run: Path, png: Path, title: str) -> None:
     shipped = shipped_curves(edges)
     centers = (edges[:-1] + edges[1:]) / 2
     if shipped is not None:
-        mean, se = np.nanmean(shipped, axis=0), np.nanstd(shipped, axis=0) / np.sqrt(len(shipped))
-        label = f"tde-ogd, shipped 30k-step runs (seeds 0-{len(shipped) - 1})"
+        mean, lo, hi = stats.curve_band(shipped)
+        label = f"tde-ogd, shipped 30k-step runs (seeds 0-{len(shipped) - 1}, 95% band)"
         ax.plot(centers, mean, color="tab:blue", label=label)
-        ax.fill_between(centers, mean - se, mean + se, color="tab:blue", alpha=0.2)
+        ax.fill_between(centers, lo, hi, color="tab:blue", alpha=0.2)
+    # The first learning_starts steps of every run are uniform random actions: shaded, so that the
+    # demo's short run is not read as ahead of the long ones there.
+    ax.axvspan(0, learning_starts, color="0.85", zorder=0,
+               label=f"random actions (first {learning_starts} steps)")
     if len(steps):
         short = np.linspace(0, max(int(steps.max()), 1), 9)
         ax.plot((short[:-1] + short[1:]) / 2, binned_curve(steps, returns, short), "o-", color="tab:orange",
-                label="tde-ogd, this demo")
+                label=f"tde-ogd, this demo ({int(steps.max())} steps)")
     ax.set_xlabel("env steps")
     ax.set_ylabel("train episode return")
     ax.set_title("learning curve", fontsize=10)
@@ -147,7 +159,8 @@ def main() -> None:
     track = track_current(run, args.episodes)
     random_probe = track["probe"]
     png = args.out / "demo.png"
-    draw(track, run, png, "TDE on Nav2D (high dynamics, high uncertainty): the hidden current and v")
+    draw(track, run, png, "TDE on Nav2D (high dynamics, high uncertainty): the hidden current and v",
+         cfg.sac.learning_starts)
     wall = time.time() - t0
     numbers = {
         "steps": args.steps, "episodes_drawn": args.episodes, "transitions_drawn": len(track["true"]),
@@ -164,7 +177,7 @@ def main() -> None:
           f" r2_u {random_probe['r2_u']:.2f} (high r2_v, low r2_u: the current is in v, not in u)")
     print(f"  picture: {png}   numbers: {args.out / 'demo.json'}")
     print(f"  run folder: {run}  (metrics.csv, config.toml, tde.pt, tb/, checkpoints/)")
-    print(f"  evaluate it: .venv/bin/nsrl eval {run} --episodes 5")
+    print(f"  evaluate it: {nsrl_command()} eval {run} --episodes 5")
 
 
 if __name__ == "__main__":

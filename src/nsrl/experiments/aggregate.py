@@ -5,12 +5,12 @@ between the runs found under ``DIR`` (``train.seed`` aside) name the groups, as 
 would. Each run's score is its mean train-episode return over the last third of its steps (or over
 ``window``), its eval return beside it (a run that has not reached its step target is counted in
 ``runs`` but not scored). Per group: the number of seeds scored, the mean, the interquartile
-mean (IQM: the mean of the middle 50% of the seeds' scores, ``scipy.stats.trim_mean(x, 0.25)``)
-and 95% bootstrap intervals of both over the seeds, the method of rliable (Agarwal et al. 2021,
-"Deep RL at the Edge of the Statistical Precipice"); with one task per group its stratified
-bootstrap is the plain percentile bootstrap over runs. ``paired=(A, B)`` (or a list of pairs):
-per-seed differences of agent B over agent A in every group of the other keys, mean ± standard
-error, the percentage gain of the means, and a bootstrap interval of the mean difference.
+mean (IQM: the mean of the middle 50% of the seeds' scores) and 95% bootstrap intervals of both
+over the seeds (:mod:`nsrl.experiments.stats`: rliable's method; with one task per group its
+stratified bootstrap is the plain percentile bootstrap over runs). ``paired=(A, B)`` (or a list of
+pairs): per-seed differences of agent B over agent A in every group of the other keys, mean ±
+standard error, the percentage gain of the means, a bootstrap interval of the mean difference,
+and the probability of improvement of B over A.
 """
 
 from __future__ import annotations
@@ -25,8 +25,7 @@ from typing import Any
 import numpy as np
 
 from nsrl.errors import UsageError
-
-BOOTSTRAP_REPS = 5000
+from nsrl.experiments import stats
 
 
 def find_runs(root: Path) -> list[Path]:
@@ -106,31 +105,13 @@ def run_score(rows: list[dict[str, str]], steps: int, window: tuple[int, int] | 
     return (float(np.mean(train)) if train else math.nan, float(np.mean(evals)) if evals else math.nan)
 
 
-def iqm(x: np.ndarray) -> float:
-    """Interquartile mean: ``int(0.25 n)`` scores cut from each end, then the mean."""
-    x = np.sort(np.asarray(x, dtype=np.float64))
-    k = int(0.25 * len(x))
-    return float(x[k : len(x) - k].mean())
-
-
-def bootstrap_ci(x: np.ndarray, stat: Any, seed: int = 0) -> list[float]:
-    """95% percentile bootstrap interval of ``stat`` over resamples of ``x`` (NaN with under 2)."""
-    x = np.asarray(x, dtype=np.float64)
-    if len(x) < 2:
-        return [math.nan, math.nan]
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(x), size=(BOOTSTRAP_REPS, len(x)))
-    values = np.array([stat(x[i]) for i in idx])
-    return [float(np.quantile(values, 0.025)), float(np.quantile(values, 0.975))]
-
-
 def summary(x: list[float]) -> dict[str, Any]:
     a = np.asarray([v for v in x if not math.isnan(v)], dtype=np.float64)
     if len(a) == 0:
         nan2 = [math.nan, math.nan]
         return {"mean": math.nan, "iqm": math.nan, "ci95": nan2, "iqm_ci95": nan2}
-    return {"mean": float(a.mean()), "iqm": iqm(a), "ci95": bootstrap_ci(a, np.mean),
-            "iqm_ci95": bootstrap_ci(a, iqm)}
+    return {"mean": float(a.mean()), "iqm": float(stats.iqm(a)), "ci95": stats.interval(a, "mean"),
+            "iqm_ci95": stats.interval(a, "iqm")}
 
 
 def parse_window(text: str | None) -> tuple[int, int] | None:
@@ -222,8 +203,10 @@ def paired_differences(per_run: list[dict[str, Any]], keys: list[str], pair: tup
             d = np.array([b[s][metric] - a[s][metric] for s in seeds])
             base = float(np.mean([a[s][metric] for s in seeds]))
             se = float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.nan
-            row[metric] = {"diff_mean": float(d.mean()), "diff_se": se, "ci95": bootstrap_ci(d, np.mean),
+            row[metric] = {"diff_mean": float(d.mean()), "diff_se": se, "ci95": stats.interval(d, "mean"),
                            "gain_pct": float(100 * d.mean() / abs(base)) if base else math.nan,
+                           "prob_improvement": stats.probability_of_improvement(
+                               [b[s][metric] for s in seeds], [a[s][metric] for s in seeds]),
                            "diffs": d.tolist()}  # per seed, in the order of "seeds"
         out.append(row)
     if not out:

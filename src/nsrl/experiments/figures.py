@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import csv
 import tomllib
-import warnings
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
 from nsrl.errors import UsageError
+from nsrl.experiments import stats
 
 
 def read_metrics(run: Path, phase: str = "train") -> tuple[np.ndarray, np.ndarray]:
@@ -81,17 +81,13 @@ def plot_runs(
     centers = (edges[:-1] + edges[1:]) / 2
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, curves in groups.items():
-        arr = np.vstack(curves)
-        with warnings.catch_warnings():  # bins before a run's first row are all-NaN: left blank
-            warnings.simplefilter("ignore", RuntimeWarning)
-            mean = np.nanmean(arr, axis=0)
-            se = np.nanstd(arr, axis=0) / np.sqrt(len(curves))
+        mean, lo, hi = stats.curve_band(np.vstack(curves))  # bins before a run's first row: blank
         ax.plot(centers, mean, label=f"{label} (n={len(curves)})")
         if len(curves) > 1:
-            ax.fill_between(centers, mean - se, mean + se, alpha=0.25)
+            ax.fill_between(centers, lo, hi, alpha=0.25)
     ax.set_xlabel("env steps")
     ax.set_ylabel(f"{phase} episode return")
-    ax.set_title(title or "learning curves")
+    ax.set_title(title or "learning curves (mean over seeds, 95% bootstrap band)")
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()

@@ -42,7 +42,8 @@ import numpy as np
 import tomli_w
 
 from nsrl.errors import UsageError
-from nsrl.experiments.aggregate import BOOTSTRAP_REPS, finished, read_rows, run_score, summary
+from nsrl.experiments import stats
+from nsrl.experiments.aggregate import finished, read_rows, run_score, summary
 from nsrl.experiments.config import read_settings
 from nsrl.experiments.figures import binned_curve
 from nsrl.experiments.provenance import git_sha, portable_path
@@ -339,44 +340,42 @@ def pick(scores: list[RunScore], selector: tuple[tuple[str, str], ...], metric: 
                      if s.scored and all(s.keys[k] == v for k, v in selector)])
 
 
-def resampled_means(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """``BOOTSTRAP_REPS`` bootstrap means of ``x`` (the mean itself first)."""
-    idx = rng.integers(0, len(x), size=(BOOTSTRAP_REPS, len(x)))
-    return np.concatenate([[x.mean()], x[idx].mean(axis=1)])
-
-
 def claim_value(claim: Claim, scores: list[RunScore], metric: str = "train", seed: int = 0) -> dict[str, Any]:
-    """The claim's percentage and absolute difference with 95% stratified-bootstrap intervals.
+    """The claim's percentage and absolute difference with 95% stratified-bootstrap intervals
+    (:func:`nsrl.experiments.stats.stratified_interval`: each group's seeds resampled on their own).
 
     A percentage of a base whose interval holds 0 (Nav2D's returns cross 0) is no measure: then
     ``pct`` and its interval are NaN, ``base_near_zero`` is set and the verdict goes by the absolute
     difference."""
-    rng = np.random.default_rng(seed)
-    groups: dict[tuple, np.ndarray] = {}
-    missing = []
-    for c in claim.contrasts:
-        for s in (c.ref, c.new):
-            if s not in groups:
-                x = pick(scores, s, metric)
-                if len(x) == 0:
-                    missing.append(", ".join(f"{k}={v}" for k, v in s))
-                groups[s] = resampled_means(x, rng) if len(x) else np.array([])
+    selectors = list(dict.fromkeys(s for c in claim.contrasts for s in (c.ref, c.new)))
+    groups = {s: pick(scores, s, metric) for s in selectors}
+    missing = [", ".join(f"{k}={v}" for k, v in s) for s in selectors if len(groups[s]) == 0]
     if missing:
         return {"missing": missing}
-    n = min(len(pick(scores, s, metric)) for s in groups)
+    n = min(len(x) for x in groups.values())
+    pos = {s: i for i, s in enumerate(selectors)}
+    pairs = [(pos[c.new], pos[c.ref]) for c in claim.contrasts]
+
+    def diff(*xs: np.ndarray, axis: int = -1) -> np.ndarray:
+        m = [np.mean(x, axis=axis) for x in xs]
+        return np.mean([claim.sign * (m[i] - m[j]) for i, j in pairs], axis=0)
+
+    def pct(*xs: np.ndarray, axis: int = -1) -> np.ndarray:
+        m = [np.mean(x, axis=axis) for x in xs]
+        return np.mean([claim.sign * 100 * (m[i] - m[j]) / np.abs(m[j]) for i, j in pairs], axis=0)
+
+    samples = [groups[s] for s in selectors]
+    base_ci = [stats.interval(groups[c.ref], "mean", seed) for c in claim.contrasts]
+    near_zero = any(float(np.mean(groups[c.ref])) == 0 or (n > 1 and lo <= 0 <= hi)
+                    for c, (lo, hi) in zip(claim.contrasts, base_ci, strict=True))
     nan2 = [math.nan, math.nan]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        bases = [groups[c.ref] for c in claim.contrasts]
-        near_zero = any(b[0] == 0 or (n > 1 and np.quantile(b[1:], 0.025) <= 0 <= np.quantile(b[1:], 0.975))
-                        for b in bases)
-        pct = np.mean([claim.sign * 100 * (groups[c.new] - groups[c.ref]) / np.abs(groups[c.ref])
-                       for c in claim.contrasts], axis=0)
-        diff = np.mean([claim.sign * (groups[c.new] - groups[c.ref]) for c in claim.contrasts], axis=0)
-        pct_ci = np.quantile(pct[1:], [0.025, 0.975]) if n > 1 and not near_zero else nan2
-        diff_ci = np.quantile(diff[1:], [0.025, 0.975]) if n > 1 else nan2
-    return {"pct": math.nan if near_zero else float(pct[0]), "pct_ci": [float(v) for v in pct_ci],
-            "diff": float(diff[0]), "diff_ci": [float(v) for v in diff_ci], "min_seeds": n,
+        pct_ci = stats.stratified_interval(samples, pct, seed) if n > 1 and not near_zero else nan2
+        diff_ci = stats.stratified_interval(samples, diff, seed) if n > 1 else nan2
+        pct0 = float(pct(*samples))
+    return {"pct": math.nan if near_zero else pct0, "pct_ci": pct_ci,
+            "diff": float(diff(*samples)), "diff_ci": diff_ci, "min_seeds": n,
             "base_near_zero": near_zero}
 
 
@@ -514,7 +513,6 @@ PANEL_TITLES = {"nav2d": "2-D navigation", "minitaur": "Minitaur", "drone": "Dro
 def plot_curves(fig: Figure, scores: list[RunScore], png: Path, bins: int = 30) -> list[list[Any]]:
     """Train return per agent over env steps, one subplot per panel; returns the CSV rows."""
     plt = _plt()
-    rng = np.random.default_rng(0)
     f, axes = plt.subplots(1, len(fig.panels), figsize=(max(6 * len(fig.panels), 7), 4.6), squeeze=False)
     rows: list[list[Any]] = []
     for ax, panel in zip(axes[0], fig.panels, strict=True):
@@ -533,16 +531,7 @@ def plot_curves(fig: Figure, scores: list[RunScore], png: Path, bins: int = 30) 
                                                np.array([float(r["return"]) for r in train]), edges))
             if not curves:
                 continue
-            arr = np.vstack(curves)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                mean = np.nanmean(arr, axis=0)
-                if len(curves) > 1:
-                    idx = rng.integers(0, len(curves), size=(1000, len(curves)))
-                    boot = np.nanmean(arr[idx], axis=1)
-                    lo, hi = np.nanquantile(boot, 0.025, axis=0), np.nanquantile(boot, 0.975, axis=0)
-                else:
-                    lo = hi = np.full_like(mean, np.nan)
+            mean, lo, hi = stats.curve_band(np.vstack(curves))
             ax.plot(centers, mean, label=f"{agent} (n={len(curves)})", color=agent_color(agent))
             if len(curves) > 1:
                 ax.fill_between(centers, lo, hi, alpha=0.2, color=agent_color(agent))

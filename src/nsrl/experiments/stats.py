@@ -1,0 +1,95 @@
+"""The one place nsrl computes interval estimates over seeds, on scipy's maintained routines.
+
+The methods are rliable's (Agarwal et al. 2021, "Deep RL at the Edge of the Statistical
+Precipice"): the interquartile mean (IQM), percentile-bootstrap 95% intervals over runs, a
+stratified bootstrap where a statistic combines several groups (each group's seeds resampled on
+their own), and the probability of improvement ``P(X > Y) + P(X = Y) / 2``. ``scipy.stats.bootstrap``
+does the resampling (vectorised: rliable's own bootstrap, through ``arch``, takes about a second
+per group at these sizes); ``tests/test_stats.py`` checks the intervals and the probability of
+improvement against rliable's on a fixed score table.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from scipy import stats as sps
+
+#: Bootstrap resamples per interval (rliable's default is 50000; 5000 leaves the 2.5% and 97.5%
+#: quantiles within about 1% of the interval's width of their limit at these sample sizes).
+REPS = 5000
+CONFIDENCE = 0.95
+
+
+def iqm(x: Sequence[float] | np.ndarray, axis: int | None = None) -> float | np.ndarray:
+    """Interquartile mean: ``int(0.25 n)`` scores cut from each end, then the mean (rliable's
+    ``aggregate_iqm`` for one task)."""
+    return sps.trim_mean(np.asarray(x, dtype=np.float64), 0.25, axis=axis)
+
+
+def _mean(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean(x, axis=axis)
+
+
+def _iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    return sps.trim_mean(x, 0.25, axis=axis)
+
+
+STATISTICS: dict[str, Callable[..., np.ndarray]] = {"mean": _mean, "iqm": _iqm}
+
+
+def interval(x: Sequence[float] | np.ndarray, statistic: str = "mean", seed: int = 0) -> list[float]:
+    """95% percentile-bootstrap interval of ``statistic`` (``mean`` or ``iqm``) over the entries of
+    ``x`` (the seeds' scores, or per-seed paired differences); NaN with fewer than 2 or no spread."""
+    a = np.asarray(x, dtype=np.float64)
+    a = a[~np.isnan(a)]
+    if len(a) < 2:
+        return [math.nan, math.nan]
+    if np.all(a == a[0]):
+        return [float(a[0]), float(a[0])]
+    res = sps.bootstrap((a,), STATISTICS[statistic], n_resamples=REPS, confidence_level=CONFIDENCE,
+                        method="percentile", vectorized=True, rng=np.random.default_rng(seed))
+    return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
+
+
+def stratified_interval(
+    groups: Sequence[np.ndarray], statistic: Callable[..., np.ndarray], seed: int = 0
+) -> list[float]:
+    """95% percentile interval of ``statistic(*groups)`` under the stratified bootstrap: each
+    group's seeds are resampled on their own. ``statistic`` takes one array per group and an
+    ``axis`` keyword (vectorised over resamples). NaN where a group has fewer than 2 seeds."""
+    samples = tuple(np.asarray(g, dtype=np.float64) for g in groups)
+    if not samples or min(len(g) for g in samples) < 2:
+        return [math.nan, math.nan]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        res = sps.bootstrap(samples, statistic, n_resamples=REPS, confidence_level=CONFIDENCE,
+                            method="percentile", vectorized=True, paired=False,
+                            rng=np.random.default_rng(seed))
+    return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
+
+
+def probability_of_improvement(x: Sequence[float], y: Sequence[float]) -> float:
+    """``P(X > Y) + P(X = Y) / 2`` over the runs of X and Y (rliable's probability of improvement
+    for one task: the Mann-Whitney U statistic over ``n m``)."""
+    a, b = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if len(a) == 0 or len(b) == 0:
+        return math.nan
+    return float(sps.mannwhitneyu(a, b, alternative="two-sided").statistic / (len(a) * len(b)))
+
+
+def curve_band(curves_KT: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean learning curve over K seeds and its 95% percentile-bootstrap band, per bin (NaN bins,
+    before a run's first episode, are left out of that bin's mean; one seed gives no band)."""
+    arr = np.asarray(curves_KT, dtype=np.float64)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean = np.nanmean(arr, axis=0)
+        if len(arr) < 2:
+            nan = np.full_like(mean, np.nan)
+            return mean, nan, nan.copy()
+        res = sps.bootstrap((arr,), np.nanmean, n_resamples=REPS, confidence_level=CONFIDENCE,
+                            method="percentile", vectorized=True, axis=0, rng=np.random.default_rng(seed))
+    return mean, np.asarray(res.confidence_interval.low), np.asarray(res.confidence_interval.high)

@@ -1,0 +1,55 @@
+"""nsrl's statistics agree with rliable's on a fixed score table: the IQM, the 95% bootstrap
+intervals of the mean and the IQM, a stratified interval, and the probability of improvement."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from rliable import library as rly
+from rliable import metrics
+
+from nsrl.experiments import stats
+
+# Ten seeds of two agents on one task (a score table as nsrl aggregate reads it).
+A = np.array([1.2, 0.4, 2.9, 1.8, -0.3, 2.2, 1.1, 0.9, 3.4, 1.6])
+B = np.array([0.3, -0.8, 1.5, 0.2, 0.9, -1.1, 0.6, 0.1, 1.2, -0.4])
+
+
+def rliable_intervals(x: np.ndarray) -> np.ndarray:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        _, ci = rly.get_interval_estimates(
+            {"x": x[:, None]}, lambda s: np.array([metrics.aggregate_mean(s), metrics.aggregate_iqm(s)]),
+            reps=10000, random_state=np.random.RandomState(0))
+    return ci["x"]  # rows: low, high; columns: mean, IQM
+
+
+@pytest.mark.parametrize("x", [A, B], ids=["A", "B"])
+def test_intervals_and_iqm_match_rliable(x):
+    theirs = rliable_intervals(x)
+    width = theirs[1] - theirs[0]
+    assert stats.iqm(x) == pytest.approx(metrics.aggregate_iqm(x[:, None]))
+    for col, statistic in enumerate(("mean", "iqm")):
+        lo, hi = stats.interval(x, statistic)
+        # Two bootstraps with their own random draws: the limits agree to a few % of the width.
+        assert lo == pytest.approx(theirs[0, col], abs=0.05 * width[col])
+        assert hi == pytest.approx(theirs[1, col], abs=0.05 * width[col])
+
+
+def test_probability_of_improvement_matches_rliable():
+    assert stats.probability_of_improvement(A, B) == pytest.approx(
+        metrics.probability_of_improvement(A[:, None], B[:, None]))
+    assert stats.probability_of_improvement(A, A) == pytest.approx(0.5)
+    assert stats.probability_of_improvement([2.0, 3.0], [0.0, 1.0]) == 1.0
+
+
+def test_stratified_interval_of_a_difference_of_means_holds_the_difference():
+    def diff(a, b, axis=-1):
+        return np.mean(a, axis=axis) - np.mean(b, axis=axis)
+
+    lo, hi = stats.stratified_interval([A, B], diff)
+    assert lo < A.mean() - B.mean() < hi and lo > 0  # A is ahead of B on this table
+    assert all(np.isnan(stats.stratified_interval([A, B[:1]], diff)))
+    assert stats.interval([1.0, 1.0, 1.0]) == [1.0, 1.0] and all(np.isnan(stats.interval([2.0])))
