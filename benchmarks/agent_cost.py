@@ -59,7 +59,8 @@ class Stepper:
         cfg.slac.pretrain_steps = 20  # one-off, like the TDE fit; the per-step cost is what is timed
         make = env_factory(cfg)
         self.env = make()
-        self.agent = make_agent(agent_name, AgentBuild(SpaceSpec.from_env(self.env), cfg, 0, make))
+        build = AgentBuild.of(agent_name, SpaceSpec.from_env(self.env), cfg, 0, make)
+        self.agent = make_agent(agent_name, build)
         self.roll = Rollout(self.agent, self.env, explore=True, learn=True)
         self.roll.reset(seed=0)
         self.run(learning_starts)

@@ -38,7 +38,7 @@ def main() -> None:
     cfg.slac.pretrain_steps = 5
     make = env_factory(cfg)
     env = make()
-    agent = make_agent("slac", AgentBuild(SpaceSpec.from_env(env), cfg, 0, make))
+    agent = make_agent("slac", AgentBuild.of("slac", SpaceSpec.from_env(env), cfg, 0, make))
     roll = Rollout(agent, env, explore=True, learn=True)
     roll.reset(seed=0)
     train_steps(roll, cfg.sac.learning_starts + 50)

@@ -23,7 +23,7 @@ def small_agent(window: int):
     cfg.tde.filter_window, cfg.tde.refit_at, cfg.tde.refit_transitions = window, [10**9], 40
     fit.task_switch_prob = 0.0 if window == 1 else 0.2  # the refit's stream switches tasks too
     env = make_env()
-    return make_agent("tde-ogd", AgentBuild(SpaceSpec.from_env(env), cfg, 0, make_env)), env
+    return make_agent("tde-ogd", AgentBuild.of("tde-ogd", SpaceSpec.from_env(env), cfg, 0, make_env)), env
 
 
 def test_refit_recomputes_every_stored_v_as_the_new_encoder_reads_it():

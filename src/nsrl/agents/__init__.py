@@ -32,7 +32,7 @@ register_agent("tde", lambda b: TDEAgent(b, "tde", cyclegan=True, ogd=False), _T
 register_agent("te-ogd", lambda b: TDEAgent(b, "te-ogd", cyclegan=False, ogd=True), _TDE_OGD)
 register_agent("lilac", lambda b: LILACAgent(b.spec, b.config.sac, b.config.lilac, b.seed),
                {"sac": SACConfig, "lilac": LILACConfig})
-register_agent("slac", lambda b: SLACAgent(b.spec, b.config.sac, b.config.slac, b.seed, b.config.train.steps),
+register_agent("slac", lambda b: SLACAgent(b.spec, b.config.sac, b.config.slac, b.seed, b.total_steps),
                {"sac": SACConfig, "slac": SLACConfig})
 register_agent("lstm-sac", lambda b: RecurrentSACAgent(b.spec, b.config.sac, b.config.recurrent, b.seed),
                {"sac": SACConfig, "recurrent": RecurrentConfig})

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import types
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -187,9 +188,10 @@ class Agent(ABC):
 class AgentBuild:
     """Everything an agent factory may need.
 
-    ``config`` is the run's full config (``RunConfig``: each agent reads its own sections),
-    ``make_env`` makes a fresh env of the run's kind (e.g. for TDE's fixed-task data collection),
-    ``run_dir`` is the run folder when there is one (artifacts such as a fitted TDE live there).
+    ``config`` holds the agent's own config sections only (``config.sac``, ``config.lilac``: those
+    it registered), ``total_steps`` the run's length, ``make_env`` makes a fresh env of the run's
+    kind (e.g. for TDE's fixed-task data collection), ``run_dir`` is the run folder when there is
+    one (artifacts such as a fitted TDE live there). :meth:`of` builds it from a run's config.
     """
 
     spec: SpaceSpec
@@ -197,6 +199,14 @@ class AgentBuild:
     seed: int
     make_env: Callable[[], gym.Env] | None = None
     run_dir: Path | None = None
+    total_steps: int = 0
+
+    @classmethod
+    def of(cls, agent: str, spec: SpaceSpec, run_config: Any, seed: int,
+           make_env: Callable[[], gym.Env] | None = None, run_dir: Path | None = None) -> AgentBuild:
+        """The build of ``agent`` from a run's config: its own sections, the run's total steps."""
+        sections = types.SimpleNamespace(**{s: getattr(run_config, s) for s in AGENT_SECTIONS.get(agent, ())})
+        return cls(spec, sections, seed, make_env, run_dir, total_steps=int(run_config.train.steps))
 
 
 AgentFactory = Callable[[AgentBuild], Agent]

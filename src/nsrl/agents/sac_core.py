@@ -76,6 +76,10 @@ class SACConfig:
             raise UsageError(f"sac.update must be fused|autograd, got {self.update!r}")
         if self.matmul not in ("auto", "bf16", "fp32"):
             raise UsageError(f"sac.matmul must be auto|bf16|fp32, got {self.matmul!r}")
+        if min(self.batch_size, self.buffer_size) <= 0 or min(self.learning_starts, self.updates_per_step) < 0:  # noqa: E501
+            raise UsageError("sac: batch_size and buffer_size must be positive, learning_starts >= 0")
+        if not (0 < self.gamma <= 1 and 0 < self.tau <= 1 and self.lr > 0 and self.init_alpha > 0):
+            raise UsageError("sac: need 0 < gamma <= 1, 0 < tau <= 1, lr > 0, init_alpha > 0")
 
     def bf16(self) -> bool:
         """Whether the fused update asks for bfloat16 hidden matmuls (``matmul`` resolved)."""

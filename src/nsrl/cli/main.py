@@ -27,12 +27,13 @@ def _task(text: str) -> list[float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from nsrl.agents import AGENTS  # the registry: an agent registered anywhere is listed
     p = _Parser(prog="nsrl", description="RL in non-stationary environments (TDE + OGD and baselines)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     t = sub.add_parser("train", help="train one run (or --resume one)")
     t.add_argument("--env", help="nsrl env id (see `nsrl envs`) or any gymnasium id")
-    t.add_argument("--agent", help="sac | oracle | tde-ogd | tde | te-ogd | lilac | slac | lstm-sac")
+    t.add_argument("--agent", help=" | ".join(AGENTS))
     t.add_argument("--steps", type=int, help="env steps of training (with --resume: a new, higher target)")
     t.add_argument("--seed", type=int)
     t.add_argument("--out", type=Path, help="run folder to create")
@@ -110,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _train_config(a: argparse.Namespace) -> Any:
-    from nsrl.experiments.config import RunConfig, from_dict, load_config, to_dict
+    from nsrl.experiments.config import RunConfig, from_dict, load_config, set_dotted, to_dict
 
     cfg = load_config(a.config) if a.config else RunConfig()
     data = to_dict(cfg)
@@ -142,13 +143,7 @@ def _train_config(a: argparse.Namespace) -> Any:
         data["env"].setdefault("kwargs", {})[key] = value
     for kv in a.set or []:
         key, value = key_value(kv, "--set")
-        *sections, leaf = key.split(".")
-        node = data
-        for s in sections:
-            if not isinstance(node.get(s), dict):
-                raise UsageError(f"bad --set {kv!r}: no config section {s!r}")
-            node = node[s]
-        node[leaf] = value
+        set_dotted(data, key, value, f"--set {kv!r}")
     cfg = from_dict(RunConfig, data)
     _refuse_process_flags_without_hidden(a, cfg)
     return cfg

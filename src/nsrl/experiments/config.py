@@ -6,6 +6,7 @@ rerun the run. Unknown keys and wrongly typed values are errors, never silently 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import tomllib
 import types
@@ -275,3 +276,21 @@ def read_settings(cfg: RunConfig) -> dict[str, Any]:
 def dump_config(cfg: RunConfig) -> str:
     """The TOML of ``read_settings(cfg)`` (loading the file gives the other sections' defaults back)."""
     return tomli_w.dumps(read_settings(cfg))
+
+
+def set_dotted(data: dict[str, Any], dotted: str, value: Any, label: str,
+               template: dict[str, Any] | None = None) -> None:
+    """Set ``data[a][b][c] = value`` for ``dotted = "a.b.c"``: the one setter of a dotted config key
+    (``--set``, a sweep's grid). With ``template`` (a full config as a dict) the setting must exist
+    there; without it, the sections must exist in ``data`` (an unknown leaf is refused later, when
+    the config is built). ``label`` names the input in the one-line error."""
+    *sections, leaf = dotted.split(".")
+    node, tnode = data, template if template is not None else data
+    for sec in sections:
+        if not isinstance(tnode.get(sec), dict):
+            raise UsageError(f"{label} is not a config setting (no section {sec!r})")
+        tnode = tnode[sec]
+        node = node.setdefault(sec, {})
+    if template is not None and leaf not in tnode:
+        raise UsageError(f"{label} is not a config setting")
+    node[leaf] = copy.deepcopy(value)

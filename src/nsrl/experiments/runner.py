@@ -107,11 +107,6 @@ def validate(cfg: RunConfig) -> None:
     check_seed(t.seed)
     if t.matmul_precision not in ("highest", "high", "medium"):
         raise UsageError(f"matmul_precision must be highest|high|medium, got {t.matmul_precision!r}")
-    s = cfg.sac
-    if s.batch_size <= 0 or s.buffer_size <= 0 or s.learning_starts < 0 or s.updates_per_step < 0:
-        raise UsageError("sac: batch_size and buffer_size must be positive, learning_starts >= 0")
-    if not (0 < s.gamma <= 1 and 0 < s.tau <= 1 and s.lr > 0 and s.init_alpha > 0):
-        raise UsageError("sac: need 0 < gamma <= 1, 0 < tau <= 1, lr > 0, init_alpha > 0")
 
 
 def configure_torch(cfg: RunConfig) -> None:
@@ -153,9 +148,8 @@ class Run:
         torch.manual_seed(cfg.train.seed)  # network initialisation
         # A resumed agent finds its artifacts (e.g. a fitted TDE) in the run folder. An env
         # instance is no factory of fresh envs (agents that need one, e.g. to fit a TDE, refuse).
-        build = AgentBuild(
-            self.spec, cfg, cfg.train.seed, None if single else self.make, out if resuming else None
-        )
+        build = AgentBuild.of(cfg.agent, self.spec, cfg, cfg.train.seed, None if single else self.make,
+                              out if resuming else None)
         self.agent: Agent = make_agent(cfg.agent, build)
         self.eval_env: gym.Env | None = None
         self.loop = Loop(

@@ -44,6 +44,7 @@ from nsrl.experiments.config import (
     from_dict,
     load_config,
     read_settings,
+    set_dotted,
     to_dict,
 )
 from nsrl.experiments.runner import validate
@@ -87,20 +88,6 @@ def read_sweep(path: Path) -> tuple[dict[str, Any], dict[str, list[Any]]]:
     return data, grid
 
 
-def set_path(data: dict[str, Any], dotted: str, value: Any, template: dict[str, Any]) -> None:
-    """Set ``data[a][b][c] = value`` for ``"a.b.c"``, if ``template`` (a full config) has that setting."""
-    *sections, leaf = dotted.split(".")
-    node, tnode = data, template
-    for s in sections:
-        if not isinstance(tnode.get(s), dict):
-            raise UsageError(f"grid key {dotted!r} is not a config setting (no section {s!r})")
-        tnode = tnode[s]
-        node = node.setdefault(s, {})
-    if leaf not in tnode:
-        raise UsageError(f"grid key {dotted!r} is not a config setting")
-    node[leaf] = copy.deepcopy(value)
-
-
 def run_name(values: dict[str, Any]) -> str:
     """A folder name from the grid values, e.g. ``agent-sac_seed-0_uncertainty-high``."""
     leaves = [k.split(".")[-1] for k in values]
@@ -123,7 +110,7 @@ def expand(path: Path, out: Path) -> list[SweepRun]:
         values = dict(zip(keys, combo, strict=True))
         data = copy.deepcopy(base)
         for key, value in values.items():
-            set_path(data, key, value, template)
+            set_dotted(data, key, value, f"grid key {key!r}", template)
         data.setdefault("train", {}).setdefault("threads", 1)
         where = ", ".join(f"{k}={v!r}" for k, v in values.items())
         try:
