@@ -26,6 +26,7 @@ import numpy as np
 
 from nsrl.errors import UsageError
 from nsrl.experiments import stats
+from nsrl.experiments.run_folder import RunFolder
 
 
 def find_runs(root: Path) -> list[Path]:
@@ -78,15 +79,8 @@ def agent_config(data: dict[str, Any]) -> dict[str, Any]:
 
 
 def finished(run: Path, steps: int) -> bool:
-    """Whether the run reached its step target: a checkpoint at the final step, where the folder has
-    checkpoints (a folder of copied files without ``provenance.jsonl`` counts as done)."""
-    from nsrl.experiments.checkpoint import latest_step  # here: it brings torch, which a summary rarely needs
-
-    folder = run / "checkpoints"
-    if not folder.is_dir():  # copied files, or a run before its first checkpoint (it has provenance)
-        return not (run / "provenance.jsonl").is_file()
-    step = latest_step(folder)
-    return step is not None and step >= steps
+    """Whether the run reached its step target (:meth:`RunFolder.status`)."""
+    return RunFolder(run).status(steps) == "done"
 
 
 def read_rows(run: Path) -> list[dict[str, str]]:

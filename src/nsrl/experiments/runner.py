@@ -30,11 +30,11 @@ from nsrl.experiments import provenance
 from nsrl.experiments.checkpoint import env_state, load_env_state, load_latest, save_checkpoint
 from nsrl.experiments.config import RunConfig, dump_config, load_config
 from nsrl.experiments.logger import MetricsCSV, Progress, TensorBoard
+from nsrl.experiments.run_folder import RUN_FILES, RunFolder
 from nsrl.rollout import Rollout, evaluate
 
 EnvFactory = Callable[[], gym.Env]
 EVAL_SEED_OFFSET = 1_000_003
-RUN_FILES = ("config.toml", "metrics.csv", "checkpoints", provenance.PROVENANCE_FILE)
 
 
 class SingleEnv:
@@ -117,7 +117,7 @@ def configure_torch(cfg: RunConfig) -> None:
 
 
 def holds_run(out: Path) -> bool:
-    return out.is_dir() and any((out / f).exists() for f in RUN_FILES)
+    return RunFolder(out).holds_run()
 
 
 @dataclass

@@ -36,7 +36,6 @@ import tomli_w
 
 from nsrl.agents import AGENTS
 from nsrl.errors import UsageError
-from nsrl.experiments.checkpoint import latest_step
 from nsrl.experiments.config import (
     RunConfig,
     added_keys_missing,
@@ -47,6 +46,7 @@ from nsrl.experiments.config import (
     set_dotted,
     to_dict,
 )
+from nsrl.experiments.run_folder import RunFolder
 from nsrl.experiments.runner import validate
 
 SWEEP_FILE = "sweep.toml"
@@ -128,11 +128,9 @@ def expand(path: Path, out: Path) -> list[SweepRun]:
 
 
 def status(run: SweepRun) -> str:
-    """``done`` (a checkpoint at the final step), ``resume`` (started) or ``new``."""
-    step = latest_step(run.out / "checkpoints")
-    if step is not None and step >= run.config.train.steps:
-        return "done"
-    return "resume" if (run.out / "config.toml").is_file() else "new"
+    """``done``, ``resume`` (a partial run: started, to go on) or ``new`` (:class:`RunFolder`)."""
+    state = RunFolder(run.out).status(run.config.train.steps)
+    return "resume" if state == "partial" else state
 
 
 def check_unchanged(run: SweepRun) -> None:
