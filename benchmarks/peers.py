@@ -70,7 +70,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=6000)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--cores", nargs="+", type=int, default=[1, 2], choices=[1, 2])
-    ap.add_argument("--csv", type=Path, default=Path("results/bench/peers.csv"))
+    ap.add_argument("--csv", type=Path, default=Path("results/benchmarks/performance/peers.csv"))
     args = ap.parse_args()
     if len(os.sched_getaffinity(0)) < max(args.cores):
         sys.exit(f"peers.py: --cores {max(args.cores)} needs that many cores; this process has "

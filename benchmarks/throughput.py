@@ -74,7 +74,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2000, help="measured steps after learning starts")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--precision", default="highest", help="nsrl's fp32 matmul precision")
-    ap.add_argument("--csv", type=Path, default=Path("results/throughput.csv"))
+    ap.add_argument("--csv", type=Path, default=Path("results/benchmarks/throughput.csv"))
     args = ap.parse_args()
 
     # (label, library, torch threads, parallel_update, cores used)

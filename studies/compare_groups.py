@@ -1,7 +1,7 @@
 """Compare named groups of runs (one run per seed): learning curves in one figure, the score per
 group, and per-seed differences against a reference group with bootstrap intervals (issue 13).
 
-    python studies/compare_groups.py --out results/baselines_nav2d --reference sac \\
+    python studies/compare_groups.py --out results/comparisons/baselines_nav2d --reference sac \\
         --group "sac=runs/i12/sac-s1[012]" --group "lilac=runs/i13/highhigh/lilac-s*" ...
 
 Score: mean train-episode return over the last third of the steps, and the mean deterministic-eval

@@ -5,8 +5,9 @@ this collects fresh fixed-task transitions (not the probe's), computes
 :func:`nsrl.tde.quality.fit_quality` on them, and prints both side by side with the rank
 correlation over models.
 
-    python studies/fit_quality.py --models runs/tde_models --rows results/tde_ablations/nav2d.jsonl \
-        results/tde_fits/nav2d.jsonl results/tde_fits/nav2d_ae8000.jsonl results/tde_fits/drone.jsonl
+    python studies/fit_quality.py --models runs/tde_models \
+        --rows results/studies/tde_ablations/nav2d.jsonl results/studies/tde_fits/nav2d.jsonl \
+        results/studies/tde_fits/nav2d_ae8000.jsonl results/studies/tde_fits/drone.jsonl
 """
 
 from __future__ import annotations

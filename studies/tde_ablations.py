@@ -7,7 +7,8 @@ itself and of the fit show beside the effect of the change. Results are appended
 (JSON lines) and a (variant, fit seed) already there is skipped, so an interrupted study resumes
 where it stopped; ``--save-models DIR`` keeps every fitted model for later probes.
 
-    OMP_NUM_THREADS=1 .venv/bin/python studies/tde_ablations.py --out results/tde_ablations/nav2d.jsonl
+    OMP_NUM_THREADS=1 .venv/bin/python studies/tde_ablations.py \
+        --out results/studies/tde_ablations/nav2d.jsonl
     .venv/bin/python studies/tde_ablations.py --variants baseline --seeds 0 1 2 --out x.jsonl
 """
 

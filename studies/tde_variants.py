@@ -1,7 +1,7 @@
 """Two TDE-agent variants on the same seeds: returns, paired gains with intervals, and the TDE probes.
 
     python studies/tde_variants.py --a runs/i12/base --b runs/i12/improved --seeds 10 11 12 13 14 \\
-        --out results/tde_agent_variants
+        --out results/comparisons/tde_agent_variants
 
 Run folders are ``<prefix>-s<seed>``. Per run: the mean train-episode return over the last third
 of the steps, the mean deterministic-eval return over the same span, the on-policy probe

@@ -10,7 +10,7 @@ jumps to an independent new value about every 10 steps): a demo-sized TDE is fit
   episodes shown, and clipped to the current's bounds as the probe does, so the picture is an
   out-of-sample probe;
 * right: the demo's short learning curve, over the shipped 3x10^4-step ``tde-ogd`` curves of the
-  Nav2D results (``results/nav2d_tde/``), which show where learning goes with a real budget.
+  Nav2D results (``results/comparisons/nav2d_tde/``), which show where learning goes with a real budget.
 
 ``OUT/demo.json`` holds the numbers it prints (the R^2 of the picture, the random-policy probe,
 the wall time).
@@ -36,7 +36,7 @@ from nsrl.experiments.runner import load_trained, start
 from nsrl.rollout import evaluate
 from nsrl.tde.probe import ols_apply, probe, r2_score, v_readout
 
-#: The shipped 30k-step ``tde-ogd`` curves (package data; results/nav2d_tde links to them).
+#: The shipped 30k-step ``tde-ogd`` curves (package data; results/comparisons/nav2d_tde links to them).
 SHIPPED = Path(str(resources.files("nsrl") / "data" / "demo"))
 EPISODE_SEED = 2024
 
