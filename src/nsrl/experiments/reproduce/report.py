@@ -1,27 +1,4 @@
-"""``nsrl reproduce fig3|fig4|fig5|fig7|fig8|all --budget smoke|small|full --out DIR``.
-
-Each figure of the paper is one or more panels; each panel is a sweep file,
-``configs/paper/<budget>/<figure>_<panel>.toml`` (``nsrl sweep`` runs any of them alone). The runs
-of a panel live in ``DIR/runs/<panel>/``, shared between figures: Fig. 4's Nav2D cell at high
-dynamics and high uncertainty holds the same runs as Fig. 3's Nav2D panel, and Fig. 5's
-``tde-ogd`` runs are Fig. 4's, so ``all`` trains each run once. Every run of every requested figure
-goes into one pool (local processes or Ray tasks, as in ``nsrl sweep``); a rerun goes on where it
-stopped. Then each figure is written from its finished runs:
-
-- ``DIR/figN.png``: learning curves (mean over seeds, 95% bootstrap band) or final-performance
-  bars (mean, 95% bootstrap interval), in the paper's layout;
-- ``DIR/figN.csv``: the numbers behind the picture;
-- ``DIR/figN.md``: the paper's claims beside ours with 95% stratified-bootstrap intervals over
-  seeds, the scores of every group, the check that the ``oracle`` beats ``sac`` (that the hidden
-  parameter matters at this budget), and how the numbers were made.
-
-A run's score is ``nsrl aggregate``'s: its mean train-episode return over the last third of its
-steps (its eval return beside it). The paper states its claims as percentages: a gain of B over A
-is ``100 (mean_B - mean_A) / |mean_A|``, a drop from A to B is ``100 (mean_A - mean_B) / |mean_A|``,
-averaged over the cells the paper averages over; the interval resamples the seeds of every group
-independently (rliable's stratified bootstrap), and the absolute difference is given beside it,
-since a percentage of a mean near zero says little.
-"""
+"""From finished runs to a figure: scores, the claims' values and verdicts, the PNG, CSV and Markdown."""
 
 from __future__ import annotations
 
@@ -29,152 +6,24 @@ import csv
 import json
 import math
 import platform
-import shlex
-import time
-import tomllib
 import warnings
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomli_w
 
-from nsrl.errors import UsageError
 from nsrl.experiments import stats
 from nsrl.experiments.aggregate import finished, read_rows, run_score, summary
-from nsrl.experiments.config import read_settings
 from nsrl.experiments.figures import binned_curve
 from nsrl.experiments.provenance import git_sha, portable_path
 from nsrl.experiments.provenance import read as read_provenance
+from nsrl.experiments.reproduce.claims import UNCERTAINTY_ORDER, Claim, Figure, gain, sel
+from nsrl.experiments.reproduce.plan import CONFIG_DIR, sweep_file
 from nsrl.experiments.sweep import (
     SweepRun,
-    check_backend,
-    check_unchanged,
     cores,
-    execute,
-    expand,
-    record,
-    status,
 )
-
-BUDGETS = ("smoke", "small", "full")
-#: The paper's sweep files, shipped in the package (``configs/paper`` in a checkout links here).
-CONFIG_DIR = Path(str(resources.files("nsrl") / "data" / "paper"))
-UNCERTAINTY_ORDER = ("low", "mid", "high")
-GRID_KEYS = ("agent", "env.dynamics", "env.uncertainty", "train.seed")
-MARKER = "reproduce.toml"
-
-
-@dataclass(frozen=True)
-class Contrast:
-    """Two groups of runs, each picked by the values it has (``agent``, ``panel``, ``dynamics``,
-    ``uncertainty``): ``ref`` is the base of the percentage."""
-
-    ref: tuple[tuple[str, str], ...]
-    new: tuple[tuple[str, str], ...]
-
-
-@dataclass(frozen=True)
-class Claim:
-    text: str
-    paper: float | None  # the paper's percentage; 0 for "no significant degradation"
-    paper_text: str
-    sign: int  # +1: gain of new over ref; -1: drop from ref to new
-    contrasts: tuple[Contrast, ...]
-
-
-@dataclass(frozen=True)
-class Figure:
-    name: str
-    caption: str  # the paper's caption
-    kind: str  # "curves" or "bars"
-    panels: tuple[str, ...]
-    claims: tuple[Claim, ...] = ()
-    notes: tuple[str, ...] = ()
-
-
-def sel(**values: str) -> tuple[tuple[str, str], ...]:
-    return tuple(sorted(values.items()))
-
-
-def gain(text: str, paper: float | None, new: str, ref: str, cells: list[dict[str, str]]) -> Claim:
-    """Agent ``new`` over agent ``ref``, averaged over ``cells``."""
-    shown = "-" if paper is None else f"+{paper:g}%"
-    return Claim(text, paper, shown, +1,
-                 tuple(Contrast(sel(agent=ref, **c), sel(agent=new, **c)) for c in cells))
-
-
-def drop(text: str, paper: float | None, agent: str, key: str, lo: str, hi: str,
-         cells: list[dict[str, str]]) -> Claim:
-    """How much ``agent`` loses from ``key = lo`` to ``key = hi``, averaged over ``cells``."""
-    shown = "no significant drop" if paper == 0 else "-" if paper is None else f"{paper:g}%"
-    return Claim(text, paper, shown, -1,
-                 tuple(Contrast(sel(agent=agent, **{key: lo}, **c), sel(agent=agent, **{key: hi}, **c))
-                       for c in cells))
-
-
-#: The bounds whose drops are shown beside the paper's agents': how much the env itself gets harder.
-REFERENCE_AGENTS = ("sac", "oracle")
-
-
-def _grid_claims(panel: str, unc_drops: dict[str, float]) -> tuple[Claim, ...]:
-    """The paper's drops for its agents, then the same drops of ``sac`` and ``oracle`` (no paper value):
-    an agent's drop means robustness only beside what the change of condition does to the bounds."""
-    # (agent, label, the paper's uncertainty drop, the paper's dynamics drop: 0 = "no significant drop")
-    rows = [(a, f"`{a}`", paper, 0.0) for a, paper in unc_drops.items()]
-    rows += [(a, f"`{a}` (reference)", None, None) for a in REFERENCE_AGENTS]
-    unc = [drop(f"{label}: drop from low to high task uncertainty, mean over low and high dynamics",
-                paper, agent, "uncertainty", "low", "high",
-                [{"panel": panel, "dynamics": d} for d in ("low", "high")])
-           for agent, label, paper, _ in rows]
-    dyn = [drop(f"{label}: drop from low to high task dynamics, mean over low, mid and high uncertainty",
-                paper, agent, "dynamics", "low", "high",
-                [{"panel": panel, "uncertainty": u} for u in UNCERTAINTY_ORDER])
-           for agent, label, _, paper in rows]
-    return (*unc, *dyn)
-
-
-FIGURES: dict[str, Figure] = {
-    "fig3": Figure(
-        "fig3", "Performance in non-stationary environments (2-d navigation, minitaur)", "curves",
-        ("nav2d", "minitaur"),
-        (gain("`tde-ogd` over `lilac`, mean of Nav2D and Minitaur", 46.4, "tde-ogd", "lilac",
-              [{"panel": "nav2d"}, {"panel": "minitaur"}]),
-         gain("`tde-ogd` over `lilac`, Nav2D", None, "tde-ogd", "lilac", [{"panel": "nav2d"}]),
-         gain("`tde-ogd` over `lilac`, Minitaur", None, "tde-ogd", "lilac", [{"panel": "minitaur"}])),
-        ("The paper's \"46.4% improvement on average over LILAC\" is read here as the mean of the two"
-         " panels' gains of the final score; the abstract says \"up to 46.4%\", and the paper does not"
-         " say over what it averages (its Fig. 7 claim, on one env, is also \"on average\").",
-         "Nav2D at high dynamics and high uncertainty (`configs/nav2d_high_uncertainty.toml`); Minitaur"
-         " with the base mass redrawn per episode (`configs/minitaur.toml`), the setting in which the"
-         " `oracle` was shown to beat `sac` (from 2x10^5 steps on).",
-         "`lstm-sac` is not in the paper: the generic recurrent baseline a reviewer asks for.")),
-    "fig4": Figure(
-        "fig4", "Various condition tests in 2-d navigation", "bars", ("nav2d",),
-        _grid_claims("nav2d", {"tde-ogd": 17.3, "lilac": 62.1}),
-        ("Task dynamics: the change probability per step (low 0.01, high 0.1); task uncertainty: the"
-         " autocorrelation of successive values (low 0.9, mid 0.5, high 0).",)),
-    "fig5": Figure(
-        "fig5", "Effects of TDE and OGD", "bars", ("nav2d",),
-        tuple(gain(f"`tde-ogd` over `{other}`, {u} uncertainty", paper, "tde-ogd", other,
-                   [{"panel": "nav2d", "uncertainty": u}])
-              for other, papers in (("te-ogd", (6.2, 14.4, 18.6)), ("tde", (6.2, 8.3, 10.1)))
-              for u, paper in zip(UNCERTAINTY_ORDER, papers, strict=True)),
-        ("At high task dynamics (the paper does not say which). The paper's 6.2% at low uncertainty is"
-         " stated \"over the others\", i.e. over both variants.",)),
-    "fig7": Figure(
-        "fig7", "Performance in Airsim-based drone flying environments", "curves", ("drone",),
-        (gain("`tde-ogd` over `lilac`", 67.4, "tde-ogd", "lilac", [{"panel": "drone"}]),),
-        ("DroneWind stands in for AirSim (docs/envs/drone.md), at high dynamics and high"
-         " uncertainty (`configs/drone_wind.toml`).",
-         "`lstm-sac` is not in the paper: the generic recurrent baseline a reviewer asks for.")),
-    "fig8": Figure(
-        "fig8", "Various condition tests in Airsim-based drone flying environments", "bars", ("drone",),
-        _grid_claims("drone", {"tde-ogd": 8.6, "lilac": 12.28}),
-        ("DroneWind stands in for AirSim (docs/envs/drone.md).",)),
-}
 
 
 @dataclass
@@ -187,137 +36,6 @@ class RunScore:
     eval: float
     rows: list[dict[str, str]] = field(default_factory=list)
     done: bool = True  # reached its step target (``scored`` also needs a train episode to score)
-
-
-def sweep_file(config_dir: Path, budget: str, fig: str, panel: str) -> Path:
-    return config_dir / budget / f"{fig}_{panel}.toml"
-
-
-def parse_figures(names: list[str]) -> list[str]:
-    out: list[str] = []
-    for name in names:
-        if name == "all":
-            out.extend(FIGURES)
-        elif name in FIGURES:
-            out.append(name)
-        else:
-            raise UsageError(f"unknown figure {name!r}; choose from {', '.join(FIGURES)} or all")
-    return list(dict.fromkeys(out))
-
-
-def plan(figs: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR
-         ) -> dict[str, dict[str, list[SweepRun]]]:
-    """``{figure: {panel: runs}}``, checked (nothing is started or written). Two figures that put a
-    run in the same folder must give it the same settings."""
-    if budget not in BUDGETS:
-        raise UsageError(f"--budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
-    if not config_dir.is_dir():
-        raise UsageError(f"the paper's sweep files are not at {config_dir} (nsrl reproduce runs from a"
-                         " clone of the repository, or give --configs DIR)")
-    result: dict[str, dict[str, list[SweepRun]]] = {}
-    seen: dict[Path, tuple[str, dict[str, Any]]] = {}
-    for fig in figs:
-        result[fig] = {}
-        for panel in FIGURES[fig].panels:
-            path = sweep_file(config_dir, budget, fig, panel)
-            if not path.is_file():
-                raise UsageError(f"{fig} has no {budget} sweep file for its {panel} panel ({path})")
-            runs = expand(path, out / "runs" / panel)
-            extra = [k for k in runs[0].values if k not in GRID_KEYS]
-            if extra:
-                raise UsageError(f"{path.name} grids over {', '.join(extra)}; a figure's groups are"
-                                 f" {', '.join(GRID_KEYS)} (set other values in the file's tables, or"
-                                 " use nsrl sweep and nsrl aggregate)")
-            for r in runs:
-                r.label = f"{panel}/{r.name}"
-                settings = read_settings(r.config)
-                if r.out in seen and seen[r.out][1] != settings:
-                    raise UsageError(f"{seen[r.out][0]} and {path.name} give the run {r.out.name} other"
-                                     " settings; the paper's sweep files must agree where they share runs")
-                seen.setdefault(r.out, (path.name, settings))
-            result[fig][panel] = runs
-    return result
-
-
-def check_budget(out: Path, budget: str, config_dir: Path) -> None:
-    """One ``--out`` holds one budget of one set of sweep files (their figures would overwrite)."""
-    marker = out / MARKER
-    if not marker.is_file():
-        return
-    held = tomllib.loads(marker.read_text())
-    if held.get("budget") != budget:
-        raise UsageError(f"{out} holds the {held.get('budget')!r} budget's figures; give the {budget!r}"
-                         " budget another --out")
-    if held.get("configs") != str(config_dir.resolve()):
-        raise UsageError(f"{out} holds figures of the sweep files in {held.get('configs')}; give these"
-                         " another --out")
-
-
-def describe(names: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR) -> list[str]:
-    """What ``reproduce`` would run, without running or writing anything (``--dry-run``)."""
-    layout = plan(parse_figures(names), budget, out, config_dir)
-    check_budget(out, budget, config_dir)
-    lines, unique = [], {}
-    for fig, panels in layout.items():
-        for panel, runs in panels.items():
-            agents = sorted({r.config.agent for r in runs})
-            steps = sorted({r.config.train.steps for r in runs})
-            done = sum(status(r) == "done" for r in runs)
-            lines.append(f"{fig} {panel}: {len(runs)} runs ({done} done), {', '.join(map(str, steps))} steps,"
-                         f" agents {', '.join(agents)} ({sweep_file(config_dir, budget, fig, panel)})")
-            unique.update({r.out: r for r in runs})
-    todo = sum(status(r) != "done" for r in unique.values())
-    lines.append(f"{len(unique)} distinct runs (figures share some), {todo} to train, under {out / 'runs'}")
-    return lines
-
-
-def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", workers: int | None = None,
-              address: str | None = None, config_dir: Path = CONFIG_DIR, echo: Any = print,
-              live: bool = False, command: str | None = None) -> dict[str, Any]:
-    """Train (or go on with) every run the figures need, then write each figure's PNG, CSV and MD
-    (each as soon as all its runs have ended). ``command``: how it was called, for the pages."""
-    figs = parse_figures(names)
-    check_backend(backend, workers, address)
-    layout = plan(figs, budget, out, config_dir)
-    check_budget(out, budget, config_dir)
-    unique: dict[Path, SweepRun] = {}
-    for panels in layout.values():
-        for runs in panels.values():
-            for r in runs:
-                check_unchanged(r)
-                unique.setdefault(r.out, r)
-    for fig, panels in layout.items():
-        for panel, runs in panels.items():
-            path = sweep_file(config_dir, budget, fig, panel)
-            record(path, out / "runs" / panel, runs, f"{fig}.sweep.toml")
-    (out / MARKER).write_text(tomli_w.dumps({"budget": budget, "configs": str(config_dir.resolve())}))
-    t0 = time.time()
-    command = command or shlex.join(["nsrl", "reproduce", *names, "--budget", budget, "--out", str(out)])
-    written: dict[str, dict[str, str]] = {}
-    ended: set[Path] = {r.out for r in unique.values() if status(r) == "done"}
-
-    def write_ready(run: SweepRun | None = None) -> None:
-        """Each figure as soon as all its runs have ended (a long ``all`` shows figures early)."""
-        if run is not None:
-            ended.add(run.out)
-        for fig, panels in layout.items():
-            if fig not in written and all(r.out in ended for rs in panels.values() for r in rs):
-                try:
-                    written[fig] = write_figure(FIGURES[fig], budget, panels, out, command,
-                                                time.time() - t0, config_dir)
-                except Exception as e:  # a damaged run file: the other runs and figures go on
-                    written[fig] = {"error": f"{type(e).__name__}: {e}"}
-                    echo(f"reproduce: could not write {fig}: {written[fig]['error']}")
-                    continue
-                echo(f"reproduce: wrote {written[fig]['md']}")
-
-    write_ready()
-    ran = execute(list(unique.values()), backend, workers, address, echo, live, after=write_ready)
-    broken = sum("error" in w for w in written.values())
-    return {"figures": written, "failed": ran["failed"] + broken, "runs": ran["runs"]}
-
-
-# --- scores -----------------------------------------------------------------------------------------
 
 
 def score_runs(panels: dict[str, list[SweepRun]]) -> list[RunScore]:

@@ -1,0 +1,108 @@
+"""Which runs each figure needs at a budget: the sweep files, the plan, the dry run."""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from nsrl.errors import UsageError
+from nsrl.experiments.config import read_settings
+from nsrl.experiments.reproduce.claims import FIGURES
+from nsrl.experiments.sweep import (
+    SweepRun,
+    expand,
+    status,
+)
+
+BUDGETS = ("smoke", "small", "full")
+#: The paper's sweep files, shipped in the package (``configs/paper`` in a checkout links here).
+CONFIG_DIR = Path(str(resources.files("nsrl") / "data" / "paper"))
+GRID_KEYS = ("agent", "env.dynamics", "env.uncertainty", "train.seed")
+MARKER = "reproduce.toml"
+
+
+
+def sweep_file(config_dir: Path, budget: str, fig: str, panel: str) -> Path:
+    return config_dir / budget / f"{fig}_{panel}.toml"
+
+
+def parse_figures(names: list[str]) -> list[str]:
+    out: list[str] = []
+    for name in names:
+        if name == "all":
+            out.extend(FIGURES)
+        elif name in FIGURES:
+            out.append(name)
+        else:
+            raise UsageError(f"unknown figure {name!r}; choose from {', '.join(FIGURES)} or all")
+    return list(dict.fromkeys(out))
+
+
+def plan(figs: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR
+         ) -> dict[str, dict[str, list[SweepRun]]]:
+    """``{figure: {panel: runs}}``, checked (nothing is started or written). Two figures that put a
+    run in the same folder must give it the same settings."""
+    if budget not in BUDGETS:
+        raise UsageError(f"--budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
+    if not config_dir.is_dir():
+        raise UsageError(f"the paper's sweep files are not at {config_dir} (nsrl reproduce runs from a"
+                         " clone of the repository, or give --configs DIR)")
+    result: dict[str, dict[str, list[SweepRun]]] = {}
+    seen: dict[Path, tuple[str, dict[str, Any]]] = {}
+    for fig in figs:
+        result[fig] = {}
+        for panel in FIGURES[fig].panels:
+            path = sweep_file(config_dir, budget, fig, panel)
+            if not path.is_file():
+                raise UsageError(f"{fig} has no {budget} sweep file for its {panel} panel ({path})")
+            runs = expand(path, out / "runs" / panel)
+            extra = [k for k in runs[0].values if k not in GRID_KEYS]
+            if extra:
+                raise UsageError(f"{path.name} grids over {', '.join(extra)}; a figure's groups are"
+                                 f" {', '.join(GRID_KEYS)} (set other values in the file's tables, or"
+                                 " use nsrl sweep and nsrl aggregate)")
+            for r in runs:
+                r.label = f"{panel}/{r.name}"
+                settings = read_settings(r.config)
+                if r.out in seen and seen[r.out][1] != settings:
+                    raise UsageError(f"{seen[r.out][0]} and {path.name} give the run {r.out.name} other"
+                                     " settings; the paper's sweep files must agree where they share runs")
+                seen.setdefault(r.out, (path.name, settings))
+            result[fig][panel] = runs
+    return result
+
+
+def check_budget(out: Path, budget: str, config_dir: Path) -> None:
+    """One ``--out`` holds one budget of one set of sweep files (their figures would overwrite)."""
+    marker = out / MARKER
+    if not marker.is_file():
+        return
+    held = tomllib.loads(marker.read_text())
+    if held.get("budget") != budget:
+        raise UsageError(f"{out} holds the {held.get('budget')!r} budget's figures; give the {budget!r}"
+                         " budget another --out")
+    if held.get("configs") != str(config_dir.resolve()):
+        raise UsageError(f"{out} holds figures of the sweep files in {held.get('configs')}; give these"
+                         " another --out")
+
+
+def describe(names: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR) -> list[str]:
+    """What ``reproduce`` would run, without running or writing anything (``--dry-run``)."""
+    layout = plan(parse_figures(names), budget, out, config_dir)
+    check_budget(out, budget, config_dir)
+    lines, unique = [], {}
+    for fig, panels in layout.items():
+        for panel, runs in panels.items():
+            agents = sorted({r.config.agent for r in runs})
+            steps = sorted({r.config.train.steps for r in runs})
+            done = sum(status(r) == "done" for r in runs)
+            lines.append(f"{fig} {panel}: {len(runs)} runs ({done} done), {', '.join(map(str, steps))} steps,"
+                         f" agents {', '.join(agents)} ({sweep_file(config_dir, budget, fig, panel)})")
+            unique.update({r.out: r for r in runs})
+    todo = sum(status(r) != "done" for r in unique.values())
+    lines.append(f"{len(unique)} distinct runs (figures share some), {todo} to train, under {out / 'runs'}")
+    return lines
+
+
