@@ -221,7 +221,7 @@ def test_the_condition_figures_show_the_bounds_drops_beside_the_papers_agents(fi
 
 
 def test_figures_are_written_as_their_runs_end_and_a_failed_run_is_listed(tmp_path, monkeypatch):
-    from nsrl.experiments import sweep
+    import nsrl.experiments.sweep.local as sweep_local
 
     out = tmp_path / "rep"
     fig7 = {r.out for r in plan(["fig7"], "smoke", out)["fig7"]["drone"]}
@@ -237,7 +237,7 @@ def test_figures_are_written_as_their_runs_end_and_a_failed_run_is_listed(tmp_pa
         fake_finished_runs([run], lambda r: 1.0 + r.config.train.seed)
         return 0, ""
 
-    monkeypatch.setattr(sweep, "train_once", fake_train)
+    monkeypatch.setattr(sweep_local, "train_once", fake_train)
     lines = []
     result = reproduce(["fig7", "fig8"], "smoke", out, workers=1, echo=lines.append)
     assert result["failed"] == 1 and sum(v.startswith("failed") for v in result["runs"].values()) == 1
