@@ -19,11 +19,17 @@ def nsrl(*args, check=True) -> subprocess.CompletedProcess:
     """Run the CLI as a user would, through its entry point ``main(argv)``, in this process (a
     subprocess per call would pay a torch import each time): exit status, stdout and stderr as
     a subprocess would give them. ``nsrl_process`` below is the real subprocess."""
+    import torch
+
     from nsrl.cli.main import main
 
     argv = [str(a) for a in args]
     out, err = io.StringIO(), io.StringIO()
     saved_argv = sys.argv
+    # What a run sets process-wide (configure_torch, the seed): put back afterwards, so that the
+    # tests after it see the process as a fresh one would.
+    torch_state = (torch.get_num_threads(), torch.get_float32_matmul_precision(),
+                   torch.backends.mkldnn.matmul.fp32_precision, torch.get_rng_state())
     sys.argv = ["nsrl", *argv]  # what provenance records as the command line
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -33,6 +39,10 @@ def nsrl(*args, check=True) -> subprocess.CompletedProcess:
                 code = e.code if isinstance(e.code, int) else 0
     finally:
         sys.argv = saved_argv
+        torch.set_num_threads(torch_state[0])
+        torch.set_float32_matmul_precision(torch_state[1])
+        torch.backends.mkldnn.matmul.fp32_precision = torch_state[2]
+        torch.set_rng_state(torch_state[3])
     proc = subprocess.CompletedProcess(["nsrl", *argv], code, out.getvalue(), err.getvalue())
     if check and proc.returncode != 0:
         raise AssertionError(f"nsrl {args} failed ({proc.returncode}):\n{proc.stderr}")

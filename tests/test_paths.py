@@ -41,3 +41,5 @@ def test_records_make_paths_portable(tmp_path, monkeypatch):
     assert portable_path("/elsewhere/x") == "/elsewhere/x" and portable_path("rel/x") == "rel/x"
     argv = ["/some/venv/bin/nsrl", "train", "--out", str(tmp_path / "runs" / "a"), "--steps", "5"]
     assert portable_argv(argv) == ["nsrl", "train", "--out", "runs/a", "--steps", "5"]
+    module = ["/site/nsrl/cli/__main__.py", f"--out={tmp_path / 'runs' / 'b'}", "x=1"]
+    assert portable_argv(module) == ["nsrl", "--out=runs/b", "x=1"]

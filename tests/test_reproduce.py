@@ -272,3 +272,14 @@ def test_dry_run_says_what_would_run_and_writes_nothing(tmp_path, capsys):
                                " tde-ogd")
     assert lines[-1].startswith("90 distinct runs (figures share some), 90 to train")  # 72 + 27 - 9 shared
     assert not out.exists()
+
+
+def test_a_reproduce_folder_names_the_shipped_sweep_files_wherever_nsrl_is_installed(tmp_path):
+    from nsrl.experiments.reproduce.plan import SHIPPED, configs_id
+
+    assert configs_id(CONFIG_DIR) == SHIPPED
+    linked = Path(__file__).resolve().parents[1] / "configs" / "paper"  # a checkout's link to them
+    if linked.exists():
+        assert configs_id(linked) == SHIPPED
+    (tmp_path / "mine").mkdir()
+    assert configs_id(tmp_path / "mine") == str((tmp_path / "mine").resolve())

@@ -53,3 +53,12 @@ def test_stratified_interval_of_a_difference_of_means_holds_the_difference():
     assert lo < A.mean() - B.mean() < hi and lo > 0  # A is ahead of B on this table
     assert all(np.isnan(stats.stratified_interval([A, B[:1]], diff)))
     assert stats.interval([1.0, 1.0, 1.0]) == [1.0, 1.0] and all(np.isnan(stats.interval([2.0])))
+
+
+def test_curve_band_bootstraps_each_bin_over_the_seeds_that_have_it():
+    curves = np.array([[np.nan, 1.0, 2.0], [5.0, 2.0, 3.0], [0.0, 1.5, 2.2]])  # seed 0 starts late
+    mean, lo, hi = stats.curve_band(curves)
+    assert mean[0] == 2.5 and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))
+    assert np.all(lo <= mean) and np.all(mean <= hi) and lo[0] == 0.0 and hi[0] == 5.0
+    one = stats.curve_band(curves[:1])
+    assert np.all(np.isnan(one[1][1:]))

@@ -32,7 +32,13 @@ register_agent("tde", lambda b: TDEAgent(b, "tde", cyclegan=True, ogd=False), _T
 register_agent("te-ogd", lambda b: TDEAgent(b, "te-ogd", cyclegan=False, ogd=True), _TDE_OGD)
 register_agent("lilac", lambda b: LILACAgent(b.spec, b.config.sac, b.config.lilac, b.seed),
                {"sac": SACConfig, "lilac": LILACConfig})
-register_agent("slac", lambda b: SLACAgent(b.spec, b.config.sac, b.config.slac, b.seed, b.total_steps),
+def _run_steps(b: AgentBuild) -> int:
+    if b.total_steps is None:
+        raise ValueError("slac needs the run's total steps: build its AgentBuild with AgentBuild.of(...)")
+    return b.total_steps
+
+
+register_agent("slac", lambda b: SLACAgent(b.spec, b.config.sac, b.config.slac, b.seed, _run_steps(b)),
                {"sac": SACConfig, "slac": SLACConfig})
 register_agent("lstm-sac", lambda b: RecurrentSACAgent(b.spec, b.config.sac, b.config.recurrent, b.seed),
                {"sac": SACConfig, "recurrent": RecurrentConfig})

@@ -199,7 +199,7 @@ class AgentBuild:
     seed: int
     make_env: Callable[[], gym.Env] | None = None
     run_dir: Path | None = None
-    total_steps: int = 0
+    total_steps: int | None = None
 
     @classmethod
     def of(cls, agent: str, spec: SpaceSpec, run_config: Any, seed: int,

@@ -62,7 +62,8 @@ class SACLearner(SACCore):
         fused update; ``autograd`` for the autograd update (torch's ``matmul_precision`` then)."""
         if not isinstance(self._step, FusedSACUpdate):
             return "autograd"
-        return "bf16" if any(self._step.critic.low) and hardware.bf16_matmuls_run() else "fp32"
+        asked = any(self._step.critic.low) or torch.backends.mkldnn.matmul.fp32_precision == "bf16"
+        return "bf16" if asked and hardware.bf16_matmuls_run() else "fp32"
 
     def update(self, batch: Batch) -> torch.Tensor:
         """One SAC step; returns stats ``[critic_loss, actor_loss, alpha, q_mean, entropy]``."""

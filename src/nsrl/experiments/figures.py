@@ -56,8 +56,8 @@ def plot_runs(
     runs: list[Path], out: Path, title: str | None = None, phase: str = "train", bins: int = 40,
     labels: dict[Path, str] | None = None,
 ) -> Path:
-    """Plot runs grouped by agent (or by ``labels[run]`` where given): mean over seeds, shaded +-
-    one standard error."""
+    """Plot runs grouped by agent (or by ``labels[run]`` where given): mean over seeds and its 95%
+    bootstrap band (:func:`nsrl.experiments.stats.curve_band`)."""
     if out.suffix.lower() != ".png":
         raise UsageError(f"--out must be a .png file, got {out}")
     for r in runs:

@@ -69,7 +69,15 @@ def portable_argv(argv: list[str]) -> list[str]:
     portable (:func:`portable_path`), so that no committed record holds a machine's folders."""
     if not argv:
         return []
-    return [Path(argv[0]).name, *(portable_path(a) if a.startswith("/") else a for a in argv[1:])]
+
+    def one(a: str) -> str:
+        if a.startswith("/"):
+            return portable_path(a)
+        key, sep, value = a.partition("=")
+        return f"{key}={portable_path(value)}" if sep and value.startswith("/") else a
+
+    name = Path(argv[0]).name
+    return ["nsrl" if name == "__main__.py" else name, *map(one, argv[1:])]
 
 
 def git_sha(short: bool = True) -> str | None:

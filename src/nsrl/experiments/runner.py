@@ -107,6 +107,10 @@ def validate(cfg: RunConfig) -> None:
     check_seed(t.seed)
     if t.matmul_precision not in ("highest", "high", "medium"):
         raise UsageError(f"matmul_precision must be highest|high|medium, got {t.matmul_precision!r}")
+    for name in cfg.agent_sections():  # each section checks its own values (set after it was made, too)
+        check = getattr(getattr(cfg, name), "__post_init__", None)
+        if check is not None:
+            check()
 
 
 def configure_torch(cfg: RunConfig) -> None:
@@ -304,13 +308,13 @@ def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) 
         if steps < cfg.train.steps:
             raise UsageError(f"--steps {steps} is below the run's {cfg.train.steps}; it can only grow")
         cfg.train.steps = steps
-    check_trainable(cfg, make)
-    run = Run(cfg, out, make, resuming=True)
     state = load_latest(out / "checkpoints")
     if state is not None and state["loop"]["step"] >= cfg.train.steps:
         say(f"{out} is already done ({state['loop']['step']} of {cfg.train.steps} steps); "
             "--steps N with a higher N extends it")
         return out  # nothing left to do
+    check_trainable(cfg, make)
+    run = Run(cfg, out, make, resuming=True)
     if steps is not None:
         (out / "config.toml").write_text(dump_config(cfg))
     provenance.record(out, "resume", run.numerics())

@@ -43,10 +43,10 @@ STATISTICS: dict[str, Callable[..., np.ndarray]] = {"mean": _mean, "iqm": _iqm}
 
 def interval(x: Sequence[float] | np.ndarray, statistic: str = "mean", seed: int = 0) -> list[float]:
     """95% percentile-bootstrap interval of ``statistic`` (``mean`` or ``iqm``) over the entries of
-    ``x`` (the seeds' scores, or per-seed paired differences); NaN with fewer than 2 or no spread."""
+    ``x`` (the seeds' scores, or per-seed paired differences); NaN with fewer than 2 entries or a
+    NaN among them (drop those first where that is meant), ``[x, x]`` when all are equal."""
     a = np.asarray(x, dtype=np.float64)
-    a = a[~np.isnan(a)]
-    if len(a) < 2:
+    if len(a) < 2 or np.isnan(a).any():
         return [math.nan, math.nan]
     if np.all(a == a[0]):
         return [float(a[0]), float(a[0])]
@@ -87,9 +87,19 @@ def curve_band(curves_KT: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.nda
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         mean = np.nanmean(arr, axis=0)
-        if len(arr) < 2:
-            nan = np.full_like(mean, np.nan)
-            return mean, nan, nan.copy()
-        res = sps.bootstrap((arr,), np.nanmean, n_resamples=REPS, confidence_level=CONFIDENCE,
+    lo, hi = np.full_like(mean, np.nan), np.full_like(mean, np.nan)
+    # Bins where the same seeds have data are bootstrapped together, over those seeds only.
+    have = ~np.isnan(arr)
+    for pattern in {tuple(col) for col in have.T}:
+        rows = np.flatnonzero(pattern)
+        cols = np.flatnonzero((pattern == have.T).all(axis=1))
+        if len(rows) < 2:
+            continue
+        part = arr[np.ix_(rows, cols)]
+        if np.all(part == part[:1]):
+            lo[cols], hi[cols] = part[0], part[0]
+            continue
+        res = sps.bootstrap((part,), np.mean, n_resamples=REPS, confidence_level=CONFIDENCE,
                             method="percentile", vectorized=True, axis=0, rng=np.random.default_rng(seed))
-    return mean, np.asarray(res.confidence_interval.low), np.asarray(res.confidence_interval.high)
+        lo[cols], hi[cols] = res.confidence_interval.low, res.confidence_interval.high
+    return mean, lo, hi

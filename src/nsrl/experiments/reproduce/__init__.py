@@ -38,6 +38,7 @@ from nsrl.experiments.reproduce.plan import (
     CONFIG_DIR,
     MARKER,
     check_budget,
+    configs_id,
     describe,
     parse_figures,
     plan,
@@ -69,7 +70,7 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
         for panel, runs in panels.items():
             path = sweep_file(config_dir, budget, fig, panel)
             record(path, out / "runs" / panel, runs, f"{fig}.sweep.toml")
-    (out / MARKER).write_text(tomli_w.dumps({"budget": budget, "configs": str(config_dir.resolve())}))
+    (out / MARKER).write_text(tomli_w.dumps({"budget": budget, "configs": configs_id(config_dir)}))
     t0 = time.time()
     command = command or shlex.join(["nsrl", "reproduce", *names, "--budget", budget, "--out", str(out)])
     written: dict[str, dict[str, str]] = {}

@@ -74,6 +74,18 @@ def plan(figs: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR
     return result
 
 
+SHIPPED = "nsrl's shipped sweep files"
+
+
+def configs_id(config_dir: Path) -> str:
+    """How a reproduce folder records its sweep files: the shipped ones by that name (wherever the
+    package is installed; an older record's checkout path that links there counts as them), others
+    by their resolved path."""
+    if str(config_dir) == SHIPPED or config_dir.resolve() == CONFIG_DIR.resolve():
+        return SHIPPED
+    return str(config_dir.resolve())
+
+
 def check_budget(out: Path, budget: str, config_dir: Path) -> None:
     """One ``--out`` holds one budget of one set of sweep files (their figures would overwrite)."""
     marker = out / MARKER
@@ -83,7 +95,7 @@ def check_budget(out: Path, budget: str, config_dir: Path) -> None:
     if held.get("budget") != budget:
         raise UsageError(f"{out} holds the {held.get('budget')!r} budget's figures; give the {budget!r}"
                          " budget another --out")
-    if held.get("configs") != str(config_dir.resolve()):
+    if configs_id(Path(str(held.get("configs")))) != configs_id(config_dir):
         raise UsageError(f"{out} holds figures of the sweep files in {held.get('configs')}; give these"
                          " another --out")
 
