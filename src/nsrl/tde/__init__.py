@@ -12,8 +12,9 @@ Example:
     >>> model.infer_v(s, a, r, s2)  # doctest: +SKIP
 """
 
+from nsrl.tde.config import TDEConfig
 from nsrl.tde.data import TaskData, collect_task_data
-from nsrl.tde.fit import TDEConfig, fit_tde
+from nsrl.tde.fit import fit_tde
 from nsrl.tde.networks import TDEModel
 from nsrl.tde.probe import probe
 
