@@ -112,7 +112,7 @@ def variance_floor(u_BU: torch.Tensor, target: float = 1.0) -> torch.Tensor:
 @dataclass(frozen=True)
 class AEWeights:
     """Weights of the auto-encoder's loss terms. These defaults are the paper's losses alone (the
-    additions off); :class:`nsrl.tde.fit.TDEConfig` holds the defaults :func:`fit_tde` uses."""
+    additions off); :class:`nsrl.tde.config.TDEConfig` holds the defaults :func:`fit_tde` uses."""
 
     w_ae: float = 1.0
     w_sim: float = 1.0
