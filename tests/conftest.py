@@ -59,6 +59,15 @@ def nsrl_process(*args, check=True, **kw) -> subprocess.CompletedProcess:
     return proc
 
 
+def committed_files(*patterns: str) -> list[Path]:
+    """The checkout's committed files (matching git pathspecs ``patterns``); skips outside git."""
+    root = Path(__file__).resolve().parents[1]
+    listed = subprocess.run(["git", "ls-files", "-z", *patterns], cwd=root, capture_output=True, text=True)
+    if listed.returncode != 0:
+        pytest.skip("not a git checkout")
+    return [root / name for name in listed.stdout.split("\0") if name]
+
+
 @pytest.fixture
 def tmp_runs(tmp_path: Path) -> Path:
     return tmp_path

@@ -4,22 +4,18 @@ and the README stays the first hour's page (at most 10 KB)."""
 from __future__ import annotations
 
 import re
-import subprocess
 from pathlib import Path
 
-import pytest
+from conftest import committed_files
 
 ROOT = Path(__file__).resolve().parents[1]
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 
 
 def test_relative_links_resolve():
-    listed = subprocess.run(["git", "ls-files", "*.md"], cwd=ROOT, capture_output=True, text=True)
-    if listed.returncode != 0:
-        pytest.skip("not a git checkout")
     broken = []
-    for name in listed.stdout.split():
-        page = ROOT / name
+    for page in committed_files("*.md"):
+        name = page.relative_to(ROOT)
         for target in LINK.findall(page.read_text()):
             path = target.split("#", 1)[0]
             if not path or target.startswith(("http://", "https://", "mailto:")):

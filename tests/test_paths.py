@@ -4,10 +4,9 @@ the repository or the run folder, so a reader elsewhere can use them."""
 from __future__ import annotations
 
 import re
-import subprocess
 from pathlib import Path
 
-import pytest
+from conftest import committed_files
 
 from nsrl.experiments.provenance import portable_argv, portable_path
 
@@ -17,12 +16,9 @@ MACHINE = re.compile(r"(?<![\w.~-])/(?:home|Users|root|work|mnt|srv)/[\w.+-]+/")
 
 
 def test_no_committed_file_holds_a_machines_absolute_path():
-    listed = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True)
-    if listed.returncode != 0:
-        pytest.skip("not a git checkout")
     found = []
-    for name in filter(None, listed.stdout.split("\0")):
-        path = ROOT / name
+    for path in committed_files():
+        name = str(path.relative_to(ROOT))
         if path.is_symlink() or not path.is_file() or name == "tests/test_paths.py":
             continue
         data = path.read_bytes()

@@ -254,15 +254,20 @@ def added_keys_missing(path: str | Path) -> set[str]:
             for k in getattr(kinds.get(key), "ADDED_KEYS", {}) if k not in section}
 
 
-def load_config(path: str | Path, saved: bool = False) -> RunConfig:
-    """The config in TOML file ``path``; ``saved``: a run folder's own (see :func:`fill_added_keys`)."""
+def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
+    """The TOML file ``path`` as a dict; one-line errors naming ``what`` for a missing or malformed one."""
     p = Path(path)
     if not p.is_file():
-        raise UsageError(f"config file {str(p)!r} not found")
+        raise UsageError(f"{what} {str(p)!r} not found")
     try:
-        data = tomllib.loads(p.read_text())
+        return tomllib.loads(p.read_text())
     except tomllib.TOMLDecodeError as e:
         raise UsageError(f"malformed TOML in {p}: {e}") from None
+
+
+def load_config(path: str | Path, saved: bool = False) -> RunConfig:
+    """The config in TOML file ``path``; ``saved``: a run folder's own (see :func:`fill_added_keys`)."""
+    data = read_toml(path)
     return from_dict(RunConfig, fill_added_keys(data) if saved else data)
 
 

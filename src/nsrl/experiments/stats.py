@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from scipy import stats as sps
@@ -30,15 +31,8 @@ def iqm(x: Sequence[float] | np.ndarray, axis: int | None = None) -> float | np.
     return sps.trim_mean(np.asarray(x, dtype=np.float64), 0.25, axis=axis)
 
 
-def _mean(x: np.ndarray, axis: int = -1) -> np.ndarray:
-    return np.mean(x, axis=axis)
-
-
-def _iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
-    return sps.trim_mean(x, 0.25, axis=axis)
-
-
-STATISTICS: dict[str, Callable[..., np.ndarray]] = {"mean": _mean, "iqm": _iqm}
+#: The statistics :func:`interval` takes, each vectorised over ``axis``.
+STATISTICS: dict[str, Callable[..., Any]] = {"mean": np.mean, "iqm": iqm}
 
 
 def interval(x: Sequence[float] | np.ndarray, statistic: str = "mean", seed: int = 0) -> list[float]:

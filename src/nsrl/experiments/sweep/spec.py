@@ -5,7 +5,6 @@ from __future__ import annotations
 import copy
 import itertools
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,7 @@ from nsrl.experiments.config import (
     from_dict,
     load_config,
     read_settings,
+    read_toml,
     set_dotted,
     to_dict,
 )
@@ -49,12 +49,7 @@ class SweepRun:
 
 def read_sweep(path: Path) -> tuple[dict[str, Any], dict[str, list[Any]]]:
     """``(base config data, grid)`` of a sweep file; one-line errors for a bad file or grid."""
-    if not path.is_file():
-        raise UsageError(f"sweep file {str(path)!r} not found")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise UsageError(f"malformed TOML in {path}: {e}") from None
+    data = read_toml(path, "sweep file")
     grid = data.pop("grid", None)
     if not isinstance(grid, dict) or not grid:
         raise UsageError(f"{path}: a sweep needs a [grid] table of config paths and lists of values")
