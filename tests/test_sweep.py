@@ -73,6 +73,25 @@ def test_settings_without_a_default_value_can_be_swept_and_a_changed_sweep_is_re
         check_unchanged(run)
 
 
+def test_a_sweep_file_may_name_a_base_config_and_override_it_table_by_table(tmp_path):
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "configs" / "base.toml").write_text(BASE)
+    sweeps = tmp_path / "configs" / "sweeps"
+    sweeps.mkdir()
+    path = sweeps / "s.toml"
+    path.write_text('base = "../base.toml"\n[sac]\nbatch_size = 16\n[grid]\n"train.seed" = [0, 1]\n')
+    runs = expand(path, tmp_path / "out")
+    assert [r.config.train.seed for r in runs] == [0, 1]
+    cfg = runs[0].config
+    assert cfg.sac.batch_size == 16 and cfg.sac.learning_starts == 100 and cfg.env.id == "Pendulum-v1"
+    for text, message in [('base = "../none.toml"\n[grid]\nagent = ["sac"]\n', "base config"),
+                          ('base = 3\n[grid]\nagent = ["sac"]\n', "base must be the path of a run config"),
+                          ('base = "s.toml"\n[grid]\nagent = ["sac"]\n', "not a sweep file")]:
+        path.write_text(text)
+        p = nsrl("sweep", path, "--out", tmp_path / "out", check=False)
+        assert p.returncode == 2 and message in p.stderr and len(p.stderr.splitlines()) == 1
+
+
 def test_no_grid_and_bad_options(tmp_path):
     (tmp_path / "plain.toml").write_text(BASE)
     with pytest.raises(UsageError, match=r"needs a \[grid\] table"):

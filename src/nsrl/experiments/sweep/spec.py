@@ -47,9 +47,32 @@ class SweepRun:
         return self.out.parent / "configs" / f"{self.name}.toml"
 
 
+def merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``over``'s keys on top, table by table (a copy; neither is changed)."""
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merged(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
 def read_sweep(path: Path) -> tuple[dict[str, Any], dict[str, list[Any]]]:
-    """``(base config data, grid)`` of a sweep file; one-line errors for a bad file or grid."""
+    """``(base config data, grid)`` of a sweep file; one-line errors for a bad file or grid.
+
+    ``base = "../run.toml"`` (relative to the sweep file) names a run config to start from; the sweep
+    file's own keys then override it, table by table."""
     data = read_toml(path, "sweep file")
+    if "base" in data:
+        name = data.pop("base")
+        if not isinstance(name, str) or not name:
+            raise UsageError(f"{path}: base must be the path of a run config, got {name!r}")
+        base_path = Path(path).parent / name
+        base = read_toml(base_path, f"{path}: base config")
+        if "grid" in base or "base" in base:
+            raise UsageError(f"{base_path}: a sweep's base must be a run config, not a sweep file")
+        data = merged(base, data)
     grid = data.pop("grid", None)
     if not isinstance(grid, dict) or not grid:
         raise UsageError(f"{path}: a sweep needs a [grid] table of config paths and lists of values")
