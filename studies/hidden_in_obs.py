@@ -26,10 +26,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from nsrl.cli.args import OneLineParser, key_values
+from nsrl.cli.args import key_values
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
-from nsrl.errors import UsageError
+from nsrl.errors import OneLineParser, UsageError, run_script
 from nsrl.nn import mlp
 from nsrl.rollout import Rollout, ZeroActionAgent
 
@@ -151,4 +151,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script("hidden_in_obs.py", main)

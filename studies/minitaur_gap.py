@@ -43,10 +43,10 @@ from typing import Any
 import numpy as np
 from scripted import Scripted, lifelong_means
 
-from nsrl.cli.args import OneLineParser, key_values
+from nsrl.cli.args import key_values
 from nsrl.envs import make_env
 from nsrl.envs.minitaur import MinitaurEnv
-from nsrl.errors import UsageError
+from nsrl.errors import OneLineParser, UsageError, run_script
 from nsrl.rollout import Rollout, Transition
 
 AMPLITUDES = (0.2, 0.3, 0.4, 0.5)  # A, rad of swing
@@ -179,4 +179,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script("minitaur_gap.py", main)

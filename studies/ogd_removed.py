@@ -16,7 +16,7 @@ from pathlib import Path
 
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from nsrl.cli.args import OneLineParser
+from nsrl.errors import OneLineParser, run_script
 
 TAGS = ("ogd/removed_frac_actor", "ogd/removed_frac_critic")
 
@@ -44,4 +44,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script("ogd_removed.py", main)

@@ -18,12 +18,12 @@ import argparse
 import numpy as np
 import torch
 
-from nsrl.cli.args import OneLineParser
 from nsrl.envs import make_env
 from nsrl.envs.hidden import HiddenParam, parse_hidden_spec
-from nsrl.errors import UsageError
+from nsrl.errors import OneLineParser, UsageError, run_script
+from nsrl.progress import Display
 from nsrl.tde.data import collect_task_data
-from nsrl.tde.fit import PhaseProgress, TDEConfig, new_model, paired_transitions
+from nsrl.tde.fit import TDEConfig, new_model, paired_transitions
 
 NOMINAL = {"m": 1.0, "g": 10.0, "l": 1.0}  # Pendulum-v1's defaults
 DT, MAX_SPEED = 0.05, 8.0
@@ -77,7 +77,7 @@ def main() -> None:
     pairs = [(2 * k, 2 * k + 1) for k in range(args.pairs)]
     keep = data.obs_dim + data.act_dim  # TDEConfig.gen_keeps_sa: the generators rewrite (r, s') only
     buffer = paired_transitions(x_NMT, pairs, keep, cfg, np.random.default_rng([args.seed, 0xF17]), {},
-                                PhaseProgress(enabled=False))
+                                Display(enabled=False))
     with torch.no_grad():
         paired_NT = model.normalizer.inverse(buffer.paired_NT).numpy()
     m, tasks = args.transitions, data.tasks_NH[:, 0]
@@ -97,4 +97,4 @@ def main() -> None:
               f"{true_change.std():.3f}, generator's {gen_change.std():.3f}, R^2 {r2:.3f}")
 
 if __name__ == "__main__":
-    main()
+    run_script("pendulum_pairing.py", main)

@@ -23,9 +23,9 @@ from typing import Any
 
 import torch
 
-from nsrl.cli.args import OneLineParser, key_values
+from nsrl.cli.args import key_values
 from nsrl.envs import make_env
-from nsrl.errors import UsageError
+from nsrl.errors import OneLineParser, UsageError, run_script
 from nsrl.tde.fit import config_from_dict, fit_tde
 from nsrl.tde.probe import probe
 
@@ -141,4 +141,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script("tde_ablations.py", main)

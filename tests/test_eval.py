@@ -2,6 +2,7 @@
 diagnostics are made with, on the one rollout loop every driver shares."""
 
 import json
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -156,3 +157,18 @@ def test_onpolicy_probe_refuses_a_hidden_value_that_never_moves(tmp_path):
          *TINY_TDE)
     p = nsrl("tde", "probe", "--run", run, "--episodes", 4, check=False)
     assert p.returncode == 2 and "R^2 is undefined" in p.stderr and len(p.stderr.splitlines()) == 1
+
+
+def test_demo_refuses_bad_input_in_one_line(monkeypatch, capsys, tmp_path):
+    from nsrl.demo import main
+    from nsrl.errors import run_script
+
+    for argv, message in [(["--steps", "0"], "--steps and --episodes must be >= 1"),
+                          (["--episodes", "x"], "invalid int value: 'x'")]:
+        monkeypatch.setattr(sys, "argv", ["demo", "--out", str(tmp_path / "d"), *argv])
+        with pytest.raises(SystemExit) as e:
+            run_script("python -m nsrl.demo", main)
+        err = capsys.readouterr().err.strip()
+        assert e.value.code == 2 and len(err.splitlines()) == 1
+        assert err.startswith("python -m nsrl.demo: error: ") and message in err
+        assert not (tmp_path / "d").exists()

@@ -3,6 +3,7 @@ from finished runs, and bad input is one line and exit 2. No training here (the 
 figure is in ``.ci/run``); runs are written as a finished run leaves them."""
 
 import csv
+import io
 import math
 import re
 import time
@@ -163,17 +164,20 @@ def test_a_missing_panel_file_is_named(tmp_path, capsys):
 
 def test_progress_counts_runs_and_draws_a_live_display():
     lines = []
-    p = Progress(total=5, done=1, todo=4, echo=lines.append)
-    p.started("a")
-    p.started("b")
-    p.finished("a", 0, "")
-    assert lines[-1].startswith("sweep: 2/5 done, 1 running, 0 failed, 2 left, ETA")
-    p.finished("b", 1, "boom")
-    assert "b failed twice: boom" in lines[-2] and "1 failed" in lines[-1]
+    with Progress(total=5, done=1, todo=4, echo=lines.append) as p:
+        p.started("a")
+        p.started("b")
+        p.finished("a", 0, "")
+        assert lines[-1].startswith("sweep: 2/5 runs, 1 running, 0 failed, 2 left, ETA")
+        p.finished("b", 1, "boom")
+        assert "b failed twice: boom" in lines[-2]
+        assert lines[-1].startswith("sweep: 3/5 runs, 0 running, 1 failed")
+    stream = io.StringIO()
     with Progress(total=2, done=0, todo=2, echo=lines.append, live=True) as live:
+        live.display._rich.console.file = stream
         live.started("run-x")
-        text = live.render().plain
-        assert "0/2 done, 1 running" in text and "running run-x" in text
+    text = stream.getvalue()
+    assert "sweep" in text and "0/2" in text and "1 running, 0 failed, 1 left (run-x)" in text
 
 
 SHIPPED = sorted((Path(__file__).resolve().parents[1] / "configs" / "sweeps").glob("*.toml"))

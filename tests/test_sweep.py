@@ -108,7 +108,8 @@ def test_a_rerun_skips_finished_runs_resumes_interrupted_ones_and_reports_failur
     out = tmp_path / "out"
     p = nsrl("sweep", path, "--out", out, "--workers", "2", check=False)
     assert p.returncode == 1  # the two runs on a hidden parameter Pendulum lacks fail, twice each
-    assert p.stdout.count("failed twice") == 2 and "4/4" not in p.stdout
+    assert p.stdout.count("failed twice") == 2
+    assert p.stdout.splitlines()[-1].startswith("sweep: 4/4 runs, 0 running, 2 failed, 0 left")
     good = [r for r in expand(path, out) if r.values["env.hidden"] == ["m=0.5:2.0"]]
     assert all(status(r) == "done" for r in good) and (out / "sweep.toml").is_file()
     def metrics():  # without the wall_time column

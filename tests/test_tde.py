@@ -3,13 +3,12 @@ fitting determinism, the CLI, and decomposition on a toy env where ``v`` is plai
 
 from __future__ import annotations
 
-import argparse
 import io
 import json
 import math
 from contextlib import redirect_stdout
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -19,7 +18,7 @@ from torch import nn
 
 from nsrl.cli.tde import add_tde_commands, run_tde_command
 from nsrl.envs import HiddenParam, NonStationary
-from nsrl.errors import UsageError
+from nsrl.errors import OneLineParser, UsageError
 from nsrl.experiments.config import RunConfig, from_dict
 from nsrl.tde import TDEConfig, TDEModel, collect_task_data, fit_tde, probe
 from nsrl.tde.data import TaskSwitcher
@@ -473,14 +472,9 @@ def test_task_bootstrap_interval_narrows_with_more_tasks() -> None:
 
 
 # -- CLI ------------------------------------------------------------------------------------------
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        raise UsageError(message)
-
-
 def _cli(*argv: str) -> tuple[int, str]:
-    parser = _Parser(prog="nsrl")
-    add_tde_commands(parser.add_subparsers(dest="command", required=True, parser_class=_Parser))
+    parser = OneLineParser(prog="nsrl")
+    add_tde_commands(parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser))
     out = io.StringIO()
     with redirect_stdout(out):
         rc = run_tde_command(parser.parse_args(list(argv)))

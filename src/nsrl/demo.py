@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from nsrl.experiments import stats
+from nsrl.errors import OneLineParser, run_script
 from nsrl.experiments.config import RunConfig
-from nsrl.experiments.figures import binned_curve, read_metrics, read_metrics_file
+from nsrl.experiments.figures import binned_curve, draw_band, pyplot, read_metrics, read_metrics_file
 from nsrl.experiments.probes import CodeLog
 from nsrl.experiments.runner import load_trained, start
 from nsrl.rollout import evaluate
@@ -89,11 +89,7 @@ def shipped_curves(edges: np.ndarray) -> np.ndarray | None:
 
 
 def draw(track: dict[str, Any], run: Path, png: Path, title: str, learning_starts: int) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     names, true_TH, read_TH = track["names"], track["true"], track["read"]
     fig = plt.figure(figsize=(12, 5.2))
     grid = fig.add_gridspec(len(names), 2, width_ratios=[1.7, 1])
@@ -120,10 +116,8 @@ def draw(track: dict[str, Any], run: Path, png: Path, title: str, learning_start
     shipped = shipped_curves(edges)
     centers = (edges[:-1] + edges[1:]) / 2
     if shipped is not None:
-        mean, lo, hi = stats.curve_band(shipped)
         label = f"tde-ogd, shipped 30k-step runs (seeds 0-{len(shipped) - 1}, 95% band)"
-        ax.plot(centers, mean, color="tab:blue", label=label)
-        ax.fill_between(centers, lo, hi, color="tab:blue", alpha=0.2)
+        draw_band(ax, centers, shipped, label, "tab:blue")
     # The first learning_starts steps of every run are uniform random actions: shaded, so that the
     # demo's short run is not read as ahead of the long ones there.
     ax.axvspan(0, learning_starts, color="0.85", zorder=0,
@@ -145,11 +139,14 @@ def draw(track: dict[str, Any], run: Path, png: Path, title: str, learning_start
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = OneLineParser(prog="python -m nsrl.demo", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("runs/demo"))
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--episodes", type=int, default=3, help="episodes drawn in the picture")
     args = ap.parse_args()
+    if args.steps < 1 or args.episodes < 1:
+        ap.error("--steps and --episodes must be >= 1")
     t0 = time.time()
     cfg = demo_config(args.steps)
     print(f"== tde-ogd on {cfg.env.id}: a TDE fit, then {args.steps} RL steps", flush=True)
@@ -181,4 +178,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script("python -m nsrl.demo", main)

@@ -1,5 +1,33 @@
-"""Errors a user can cause. The CLI prints these as one line and exits with status 2."""
+"""Errors a user can cause, and how they show: one line on stderr and exit status 2.
+
+``nsrl``'s main, :class:`OneLineParser` and :func:`run_script` are the one way every command and
+script (nsrl's CLI, the demo, ``studies/``) reports a bad input."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 
 class UsageError(ValueError):
     """A bad input: unknown name, bad number, malformed file, missing folder, ..."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """The one ArgumentParser of nsrl's commands and scripts: an error (a parse error, or
+    ``parser.error(...)``) raises :class:`UsageError`, which ``nsrl``'s main and :func:`run_script`
+    print as one line, ``prog: error: message``, with exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def run_script(prog: str, main: Callable[[], Any]) -> None:
+    """Run a script's ``main()``; a :class:`UsageError` ends it in one line on stderr and exit 2."""
+    try:
+        main()
+    except UsageError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import argparse
 import tomllib
-from typing import Any, NoReturn
+from typing import Any
 
 from nsrl.errors import UsageError
 
@@ -28,10 +27,3 @@ def key_value(text: str, flag: str) -> tuple[str, Any]:
 def key_values(items: list[str] | None, flag: str) -> dict[str, Any]:
     """Every ``KEY=VALUE`` of a repeatable flag, as a dict (later keys win)."""
     return dict(key_value(text, flag) for text in items or [])
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line, ``prog: error: message``, with exit status 2."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n")

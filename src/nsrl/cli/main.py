@@ -8,15 +8,10 @@ import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 from nsrl.cli.args import key_value
-from nsrl.errors import UsageError
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, not usage + message
-        raise UsageError(message)
+from nsrl.errors import OneLineParser, UsageError
 
 
 def _task(text: str) -> list[float]:
@@ -28,8 +23,8 @@ def _task(text: str) -> list[float]:
 
 def build_parser() -> argparse.ArgumentParser:
     from nsrl.agents import AGENTS  # the registry: an agent registered anywhere is listed
-    p = _Parser(prog="nsrl", description="RL in non-stationary environments (TDE + OGD and baselines)")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    p = OneLineParser(prog="nsrl", description="RL in non-stationary environments (TDE + OGD and baselines)")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
 
     t = sub.add_parser("train", help="train one run (or --resume one)")
     t.add_argument("--env", help="nsrl env id (see `nsrl envs`) or any gymnasium id")

@@ -1,4 +1,5 @@
-"""Learning curves from run folders: one line per agent, mean and spread over seeds."""
+"""nsrl's plotting: learning curves from run folders, one line per agent with the one kind of
+interval band every figure draws (mean over seeds, 95% bootstrap band: :func:`draw_band`)."""
 
 from __future__ import annotations
 
@@ -6,11 +7,33 @@ import csv
 import tomllib
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from nsrl.errors import UsageError
 from nsrl.experiments import stats
+
+
+def pyplot() -> Any:
+    """``matplotlib.pyplot`` on the file-only Agg backend (no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def draw_band(ax: Any, x: np.ndarray, curves_KT: np.ndarray, label: str, color: str | None = None,
+              alpha: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The mean of ``K`` seeds' curves and its 95% bootstrap band (:func:`stats.curve_band`) on
+    ``ax``, labelled ``label (n=K)``; the band is drawn where ``K > 1``. Returns ``(mean, lo, hi)``."""
+    mean, lo, hi = stats.curve_band(curves_KT)  # bins before a run's first row: blank
+    line = ax.plot(x, mean, label=f"{label} (n={len(curves_KT)})", color=color)[0]
+    if len(curves_KT) > 1:
+        ax.fill_between(x, lo, hi, alpha=alpha, color=line.get_color())
+    return mean, lo, hi
 
 
 def read_metrics(run: Path, phase: str = "train") -> tuple[np.ndarray, np.ndarray]:
@@ -66,11 +89,7 @@ def plot_runs(
     data = {r: read_metrics(r, phase) for r in runs}
     if all(len(s) == 0 for s, _ in data.values()):
         raise UsageError(f"no {phase} rows in the given runs yet")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     max_step = max(int(s.max()) for s, _ in data.values() if len(s))
     edges = np.linspace(0, max_step, bins + 1)
     groups: dict[str, list[np.ndarray]] = defaultdict(list)
@@ -81,10 +100,7 @@ def plot_runs(
     centers = (edges[:-1] + edges[1:]) / 2
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, curves in groups.items():
-        mean, lo, hi = stats.curve_band(np.vstack(curves))  # bins before a run's first row: blank
-        ax.plot(centers, mean, label=f"{label} (n={len(curves)})")
-        if len(curves) > 1:
-            ax.fill_between(centers, lo, hi, alpha=0.25)
+        draw_band(ax, centers, np.vstack(curves), label, alpha=0.25)
     ax.set_xlabel("env steps")
     ax.set_ylabel(f"{phase} episode return")
     ax.set_title(title or "learning curves (mean over seeds, 95% bootstrap band)")

@@ -29,8 +29,9 @@ from nsrl.errors import UsageError
 from nsrl.experiments import provenance
 from nsrl.experiments.checkpoint import env_state, load_env_state, load_latest, save_checkpoint
 from nsrl.experiments.config import RunConfig, dump_config, load_config
-from nsrl.experiments.logger import MetricsCSV, Progress, TensorBoard
+from nsrl.experiments.logger import MetricsCSV, TensorBoard
 from nsrl.experiments.run_folder import RUN_FILES, RunFolder
+from nsrl.progress import Display
 from nsrl.rollout import Rollout, evaluate
 
 EnvFactory = Callable[[], gym.Env]
@@ -178,43 +179,47 @@ class Run:
             roll.reset()
             metrics = MetricsCSV(self.out / "metrics.csv", keep_rows=resume_state["csv_rows"])
         tb = TensorBoard(self.out / "tb", purge_step=loop.step if resume_state else None)
-        progress = Progress(cfg.train.steps, loop.step)
         t_start = time.perf_counter() - loop.wall
-        try:
-            while loop.step < cfg.train.steps:
-                done = roll.step().done
-                loop.step += 1
-                if loop.step % cfg.train.log_every == 0:
-                    progress.update(loop.step)
-                    tb.scalars(self.agent.stats(), loop.step)
-                    tb.scalars({"perf/steps_per_s": progress.steps_per_second(loop.step)}, loop.step)
-                if not done:
-                    continue
-                ep_return, ep_len = roll.episode_return, roll.episode_length
+        with Display().task("train", cfg.train.steps, completed=loop.step) as bar:
+            last_return = "-"
+
+            def show() -> None:
+                bar.update(loop.step, f"{bar.rate:.0f} steps/s, last return {last_return}")
+
+            try:
+                while loop.step < cfg.train.steps:
+                    done = roll.step().done
+                    loop.step += 1
+                    if loop.step % cfg.train.log_every == 0:
+                        show()
+                        tb.scalars(self.agent.stats(), loop.step)
+                        tb.scalars({"perf/steps_per_s": bar.rate}, loop.step)
+                    if not done:
+                        continue
+                    ep_return, ep_len = roll.episode_return, roll.episode_length
+                    loop.wall = time.perf_counter() - t_start
+                    metrics.write(loop.step, loop.episode, ep_return, ep_len, "train", loop.wall)
+                    tb.scalars({"episode/return": ep_return, "episode/length": ep_len}, loop.step)
+                    last_return = f"{ep_return:.1f}"
+                    loop.episode += 1
+                    if 0 < loop.next_eval <= loop.step:
+                        self._evaluate_into(metrics, tb, t_start)
+                        loop.next_eval = (loop.step // cfg.train.eval_every + 1) * cfg.train.eval_every
+                    if loop.step >= loop.next_checkpoint and loop.step < cfg.train.steps:
+                        loop.next_checkpoint = (
+                            loop.step // cfg.train.checkpoint_every + 1
+                        ) * cfg.train.checkpoint_every
+                        self._checkpoint(ckpt_dir, metrics.rows, finished=False)
+                    if loop.step >= cfg.train.steps:
+                        break  # no reset: the final checkpoint then also falls on an episode end
+                    roll.reset()
                 loop.wall = time.perf_counter() - t_start
-                metrics.write(loop.step, loop.episode, ep_return, ep_len, "train", loop.wall)
-                tb.scalars({"episode/return": ep_return, "episode/length": ep_len}, loop.step)
-                progress.last_return = ep_return
-                loop.episode += 1
-                if 0 < loop.next_eval <= loop.step:
-                    self._evaluate_into(metrics, tb, t_start)
-                    loop.next_eval = (loop.step // cfg.train.eval_every + 1) * cfg.train.eval_every
-                if loop.step >= loop.next_checkpoint and loop.step < cfg.train.steps:
-                    loop.next_checkpoint = (
-                        loop.step // cfg.train.checkpoint_every + 1
-                    ) * cfg.train.checkpoint_every
-                    self._checkpoint(ckpt_dir, metrics.rows, finished=False)
-                if loop.step >= cfg.train.steps:
-                    break  # no reset: the final checkpoint then also falls on an episode end
-                roll.reset()
-            loop.wall = time.perf_counter() - t_start
-            self._checkpoint(ckpt_dir, metrics.rows, finished=True)
-        finally:
-            if loop.step % cfg.train.log_every:
-                progress.update(loop.step)  # the last, partial interval
-            progress.close()
-            metrics.close()
-            tb.close()
+                self._checkpoint(ckpt_dir, metrics.rows, finished=True)
+            finally:
+                if loop.step % cfg.train.log_every:
+                    show()  # the last, partial interval
+                metrics.close()
+                tb.close()
         return self.out
 
     def _evaluate_into(self, metrics: MetricsCSV, tb: TensorBoard, t_start: float) -> None:

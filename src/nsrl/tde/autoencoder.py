@@ -10,11 +10,11 @@ import torch
 from nsrl.optim.flat import FlatAdam
 from nsrl.tde.config import TDEConfig
 from nsrl.tde.cyclegan import PairedBuffer
+from nsrl.tde.loss_log import LossLog, fmt_means
 from nsrl.tde.losses import (
     autoencoder_losses,
 )
 from nsrl.tde.networks import TDEModel
-from nsrl.tde.progress import LossLog, fmt_means
 
 
 def train_autoencoder(

@@ -9,14 +9,15 @@ import numpy as np
 import torch
 
 from nsrl.optim.flat import FlatAdam
+from nsrl.progress import Display
 from nsrl.tde.config import TDEConfig
+from nsrl.tde.loss_log import LossLog, fmt_means
 from nsrl.tde.losses import (
     cycle_loss,
     gan_d_loss,
     gan_g_loss,
 )
 from nsrl.tde.networks import Discriminator, Generator
-from nsrl.tde.progress import LossLog, PhaseProgress, fmt_means
 
 
 def choose_pairs(n_tasks: int, cfg: TDEConfig, rng: np.random.Generator) -> list[tuple[int, int]]:
@@ -93,16 +94,16 @@ class PairedBuffer:
 
 def paired_transitions(
     x_NMT: torch.Tensor, pairs: list[tuple[int, int]], keep: int, cfg: TDEConfig, rng: np.random.Generator,
-    losses: dict[str, list[float]], bars: PhaseProgress,
+    losses: dict[str, list[float]], bars: Display,
 ) -> PairedBuffer:
     """Algorithm 1 steps (1)-(2) for every pair: train its CycleGAN, then pair each transition of
     task i with ``G_ij(tau)`` and each of task j with ``G_ji(tau)`` (normalised transitions)."""
     real, paired, task = [], [], []
     m = x_NMT.shape[1]
-    with bars.phase("cyclegan", len(pairs) * cfg.gan_steps) as advance:
+    with bars.task("tde cyclegan", len(pairs) * cfg.gan_steps, lines=10) as bar:
         for k, (i, j) in enumerate(pairs):
             log = LossLog(losses, "gan", cfg.log_every, tags={"pair": k})
-            g_ij, g_ji = train_cyclegan(x_NMT[i], x_NMT[j], keep, cfg, rng, log, advance)
+            g_ij, g_ji = train_cyclegan(x_NMT[i], x_NMT[j], keep, cfg, rng, log, bar.advance)
             real += [x_NMT[i], x_NMT[j]]
             paired += [_map_all(g_ij, x_NMT[i]), _map_all(g_ji, x_NMT[j])]
             task += [torch.full((m,), i), torch.full((m,), j)]

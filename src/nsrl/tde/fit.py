@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from nsrl.errors import UsageError
+from nsrl.progress import Display
 from nsrl.tde.autoencoder import train_autoencoder, within_task_std
 from nsrl.tde.config import PAIRINGS, TDEConfig, config_dict, config_from_dict
 from nsrl.tde.cyclegan import (
@@ -39,11 +40,11 @@ from nsrl.tde.cyclegan import (
     unpaired_transitions,
 )
 from nsrl.tde.data import EnvSource, TaskData, as_nonstationary, collect_task_data
+from nsrl.tde.loss_log import LossLog
 from nsrl.tde.networks import TDEModel
-from nsrl.tde.progress import LossLog, PhaseProgress
 from nsrl.tde.quality import fit_quality
 
-__all__ = ["PAIRINGS", "PairedBuffer", "PhaseProgress", "TDEConfig", "choose_pairs", "config_dict",
+__all__ = ["PAIRINGS", "PairedBuffer", "TDEConfig", "choose_pairs", "config_dict",
            "config_from_dict", "fit_tde", "new_model", "paired_transitions", "refit_tde", "within_task_std"]
 
 
@@ -74,7 +75,7 @@ def fit_tde(
         ``v`` tells its tasks apart, without true hidden values).
     """
     cfg = cfg or TDEConfig()
-    bars = PhaseProgress(stream, enabled=progress)
+    bars = Display(stream, enabled=progress)
     seconds: dict[str, float] = {}
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
@@ -82,9 +83,9 @@ def fit_tde(
         t0 = time.perf_counter()
         if data is None:
             ns = as_nonstationary(env)
-            with bars.phase("collect", cfg.tasks) as advance:
-                data = collect_task_data(ns, cfg.tasks, cfg.transitions, seed, on_task=lambda i: advance(1),
-                                         switch_prob=cfg.task_switch_prob)
+            with bars.task("tde collect", cfg.tasks, unit="tasks", lines=10) as bar:
+                data = collect_task_data(ns, cfg.tasks, cfg.transitions, seed,
+                                         on_task=lambda i: bar.advance(1), switch_prob=cfg.task_switch_prob)
             ns.set_task(None)
         seconds["collect"] = time.perf_counter() - t0
         model, report = _fit_on_data(data, cfg, seed, rng, bars, seconds)
@@ -111,7 +112,7 @@ def refit_tde(
             f"refit data have obs_dim={data.obs_dim}, act_dim={data.act_dim}; the TDE was fitted for"
             f" obs_dim={model.obs_dim}, act_dim={model.act_dim}"
         )
-    bars = PhaseProgress(stream, enabled=progress)
+    bars = Display(stream, enabled=progress)
     seconds: dict[str, float] = {}
     losses: dict[str, list[float]] = {}
     with torch.random.fork_rng(devices=[]):
@@ -136,7 +137,7 @@ def new_model(data: TaskData, cfg: TDEConfig) -> TDEModel:
 
 
 def _train_on_data(
-    model: TDEModel, data: TaskData, cfg: TDEConfig, rng: np.random.Generator, bars: PhaseProgress,
+    model: TDEModel, data: TaskData, cfg: TDEConfig, rng: np.random.Generator, bars: Display,
     seconds: dict[str, float], losses: dict[str, list[float]],
 ) -> list[tuple[int, int]]:
     """Algorithm 1 steps (1)-(3) on ``data`` with ``model``'s normaliser: pairs (or, without
@@ -156,8 +157,8 @@ def _train_on_data(
 
     t0 = time.perf_counter()
     model.train()
-    with bars.phase("autoencoder", cfg.ae_steps) as advance:
-        train_autoencoder(model, buffer, cfg, rng, LossLog(losses, "ae", cfg.log_every), advance)
+    with bars.task("tde autoencoder", cfg.ae_steps, lines=10) as bar:
+        train_autoencoder(model, buffer, cfg, rng, LossLog(losses, "ae", cfg.log_every), bar.advance)
     model.eval()
     seconds["autoencoder"] = time.perf_counter() - t0
     model.v_noise_std = within_task_std(model, x_NMT)
@@ -165,7 +166,7 @@ def _train_on_data(
 
 
 def _fit_on_data(
-    data: TaskData, cfg: TDEConfig, seed: int, rng: np.random.Generator, bars: PhaseProgress,
+    data: TaskData, cfg: TDEConfig, seed: int, rng: np.random.Generator, bars: Display,
     seconds: dict[str, float],
 ) -> tuple[TDEModel, dict[str, Any]]:
     model = new_model(data, cfg)

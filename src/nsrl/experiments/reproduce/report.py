@@ -15,7 +15,7 @@ import numpy as np
 
 from nsrl.experiments import stats
 from nsrl.experiments.aggregate import finished, read_rows, run_score, summary
-from nsrl.experiments.figures import binned_curve
+from nsrl.experiments.figures import binned_curve, draw_band, pyplot
 from nsrl.experiments.provenance import git_sha, portable_path
 from nsrl.experiments.provenance import read as read_provenance
 from nsrl.experiments.reproduce.claims import UNCERTAINTY_ORDER, Claim, Figure, gain, sel
@@ -207,15 +207,6 @@ def write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
             w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in row])
 
 
-def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 #: One colour per agent in every figure (matplotlib's tab10 order).
 AGENT_COLORS = {"tde-ogd": "C0", "lilac": "C1", "slac": "C2", "lstm-sac": "C3", "sac": "C7", "oracle": "C8",
                 "te-ogd": "C4", "tde": "C5"}
@@ -230,7 +221,7 @@ PANEL_TITLES = {"nav2d": "2-D navigation", "minitaur": "Minitaur", "drone": "Dro
 
 def plot_curves(fig: Figure, scores: list[RunScore], png: Path, bins: int = 30) -> list[list[Any]]:
     """Train return per agent over env steps, one subplot per panel; returns the CSV rows."""
-    plt = _plt()
+    plt = pyplot()
     f, axes = plt.subplots(1, len(fig.panels), figsize=(max(6 * len(fig.panels), 7), 4.6), squeeze=False)
     rows: list[list[Any]] = []
     for ax, panel in zip(axes[0], fig.panels, strict=True):
@@ -249,10 +240,7 @@ def plot_curves(fig: Figure, scores: list[RunScore], png: Path, bins: int = 30) 
                                                np.array([float(r["return"]) for r in train]), edges))
             if not curves:
                 continue
-            mean, lo, hi = stats.curve_band(np.vstack(curves))
-            ax.plot(centers, mean, label=f"{agent} (n={len(curves)})", color=agent_color(agent))
-            if len(curves) > 1:
-                ax.fill_between(centers, lo, hi, alpha=0.2, color=agent_color(agent))
+            mean, lo, hi = draw_band(ax, centers, np.vstack(curves), agent, agent_color(agent))
             rows += [[panel, agent, int(c), len(curves), float(m), float(a), float(b)]
                      for c, m, a, b in zip(centers, mean, lo, hi, strict=True)]
         ax.set_title(PANEL_TITLES.get(panel, panel))
@@ -269,7 +257,7 @@ def plot_curves(fig: Figure, scores: list[RunScore], png: Path, bins: int = 30) 
 
 def plot_bars(fig: Figure, scores: list[RunScore], png: Path) -> None:
     """Final train return per agent, grouped by uncertainty, one subplot per dynamics."""
-    plt = _plt()
+    plt = pyplot()
     table = group_table(scores)
     dyns = list(dict.fromkeys(g["dynamics"] for g in table))
     uncs = [u for u in UNCERTAINTY_ORDER if any(g["uncertainty"] == u for g in table)]

@@ -1,82 +1,69 @@
-"""What a sweep shows while it runs: a line per finished run, or a live rich display."""
+"""A sweep's count of runs (done, running, failed, left), shown by :mod:`nsrl.progress`: a line per
+finished run, or a live bar on a terminal, with failures printed above it."""
 
 from __future__ import annotations
 
 import threading
-import time
 from typing import Any
+
+from nsrl.progress import Display
 
 
 class Progress:
-    """Runs done / running / failed / left and an ETA: a line per finished run, or (``live``) a
-    rich display that is redrawn in place, with failures printed above it."""
+    """Runs finished (done or failed) / running / failed / left, and an ETA at the rate runs have
+    finished so far."""
 
     def __init__(self, total: int, done: int, todo: int, echo: Any, live: bool = False) -> None:
-        self.total, self.done, self.todo, self.echo = total, done, todo, echo
-        self.count, self.failed, self.t0 = 0, 0, time.time()
+        self.total, self.done, self.todo = total, done, todo
+        self.count, self.failed = 0, 0
         self.running: set[str] = set()
         self.ray_running: int | None = None  # Ray says how many tasks run, not which
         self.lock = threading.Lock()
-        self.live: Any = None
-        if live:
-            from rich.live import Live
-
-            self.live = Live(get_renderable=self.render, refresh_per_second=1, transient=False)
+        self.display = Display(echo=echo, live=live)
+        self._task: Any = None
 
     def __enter__(self) -> Progress:
-        if self.live is not None:
-            self.live.start()
+        self._cm = self.display.task("sweep", self.total, completed=self.done, unit="runs")
+        self._task = self._cm.__enter__()
+        self._task.info = self.detail()
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        if self.live is not None:
-            self.live.refresh()
-            self.live.stop()
+        self._cm.__exit__(*exc)
 
     @property
     def left(self) -> int:
         return self.todo - self.count
 
     def line(self, text: str) -> None:
-        if self.live is not None:
-            self.live.console.print(text)
-        else:
-            self.echo(text)
+        self.display.print(text)
+
+    def detail(self) -> str:
+        """``1 running, 0 failed, 2 left`` (and the running runs' names on a live display)."""
+        with self.lock:
+            running = len(self.running) if self.ray_running is None else self.ray_running
+            names = sorted(self.running)
+        text = f"{running} running, {self.failed} failed, {max(self.left - running, 0)} left"
+        if self.display._rich is not None and names:
+            text += " (" + ", ".join(names) + ")"
+        return text
+
+    def _show(self, line: bool) -> None:
+        """Redraw; ``line``: also a plain line (one per finished run)."""
+        if self._task is None:
+            return
+        if line or self.display._rich is not None:
+            self._task.update(self.done + self.count, self.detail())  # finished: done or failed
 
     def started(self, name: str) -> None:
         with self.lock:
             self.running.add(name)
-        if self.live is not None:
-            self.live.refresh()
+        self._show(line=False)
 
     def stopped(self, name: str) -> None:
         """The run's process has ended (its result is counted by ``finished``, in the main thread)."""
         with self.lock:
             self.running.discard(name)
-
-    def eta_min(self) -> float | None:
-        if not self.count:
-            return None
-        return (time.time() - self.t0) / self.count * self.left / 60  # at the rate runs finished so far
-
-    def summary(self) -> str:
-        eta = self.eta_min()
-        with self.lock:
-            running = len(self.running) if self.ray_running is None else self.ray_running
-        waiting = max(self.left - running, 0)
-        return (f"{self.done + self.count - self.failed}/{self.total} done, {running} running,"
-                f" {self.failed} failed, {waiting} left, ETA {'-' if eta is None else f'{eta:.0f} min'}")
-
-    def render(self) -> Any:
-        from rich.text import Text
-
-        elapsed = (time.time() - self.t0) / 60
-        text = Text(f"sweep: {self.summary()}, {elapsed:.0f} min so far", style="bold")
-        with self.lock:
-            names = sorted(self.running)
-        for name in names:
-            text.append(f"\n  running {name}", style="dim")
-        return text
 
     def finished(self, name: str, rc: int, err: str, running: int | None = None) -> str:
         with self.lock:
@@ -87,10 +74,5 @@ class Progress:
         if rc != 0:
             self.failed += 1
             self.line(f"sweep: {name} failed twice: {err}")
-        if self.live is not None:
-            self.live.refresh()
-        else:
-            self.echo(f"sweep: {self.summary()}")
+        self._show(line=True)
         return "done" if rc == 0 else f"failed: {err}"
-
-
