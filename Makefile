@@ -1,10 +1,11 @@
-# nsrl: `make demo` runs the main job, `make test` the test suite, `make bench` the benchmarks.
+# nsrl: `make demo` runs the main job, `make test` the test suite, `make bench` the benchmarks,
+# `make docs` the documentation site (site/).
 PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-all smoke bench bench-setup lint clean
+.PHONY: install demo test test-all smoke bench bench-setup lint docs clean
 
 install: $(STAMP)
 
@@ -26,6 +27,9 @@ smoke: $(STAMP)
 	rm -rf runs/smoke
 	$(BIN)/nsrl reproduce fig5 --budget smoke --out runs/smoke --workers 2
 	test -s runs/smoke/fig5.png && test -s runs/smoke/fig5.csv && grep -q "paper's claims" runs/smoke/fig5.md
+
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
