@@ -49,6 +49,20 @@ def nsrl(*args, check=True) -> subprocess.CompletedProcess:
     return proc
 
 
+@pytest.fixture
+def sweep_in_process(monkeypatch):
+    """A sweep's runs through ``main(argv)`` in this process, one at a time, instead of one ``nsrl
+    train`` process each (``--workers 1`` only). The real processes are tested by test_sweep's
+    kill test and the Ray test."""
+    from nsrl.experiments.sweep import local
+
+    def train_once(run):
+        p = nsrl(*local.train_argv(run), check=False)
+        return p.returncode, local.last_line(p.stderr)
+
+    monkeypatch.setattr(local, "train_once", train_once)
+
+
 def nsrl_process(*args, check=True, **kw) -> subprocess.CompletedProcess:
     """Run the CLI in a subprocess (``python -m nsrl.cli``)."""
     env = {**os.environ, "PYTHONHASHSEED": "0"}

@@ -2,6 +2,7 @@
 
 import csv
 import os
+import runpy
 import signal
 import subprocess
 import sys
@@ -30,12 +31,26 @@ SCRIPT = textwrap.dedent(
     mode, out = sys.argv[1], sys.argv[2]
     fast = {"hidden_sizes": [16], "batch_size": 16, "learning_starts": 50}
     if mode == "train":
-        nsrl.train(make, agent="oracle", steps=1400, seed=5, out=out, sac=fast,
+        nsrl.train(make, agent="oracle", steps=1000, seed=5, out=out, sac=fast,
                    train={"checkpoint_every": 200, "threads": 1})
     else:
         nsrl.resume(out, env=make)
     """
 )
+
+
+def in_process(script, *args):
+    """``python SCRIPT ARGS`` in this process (no torch import to pay), its torch state put back."""
+    import torch
+
+    saved = sys.argv, torch.get_num_threads(), torch.get_rng_state()
+    sys.argv = [str(script), *map(str, args)]
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    finally:
+        sys.argv = saved[0]
+        torch.set_num_threads(saved[1])
+        torch.set_rng_state(saved[2])
 
 
 def table(run):
@@ -48,7 +63,7 @@ def test_resume_after_sigkill_through_the_api_with_a_gym_make_callable(tmp_path)
     script.write_text(SCRIPT)
     env = {**os.environ, "PYTHONHASHSEED": "0"}
     a, c = tmp_path / "a", tmp_path / "c"
-    subprocess.run([sys.executable, script, "train", a], check=True, env=env)
+    in_process(script, "train", a)  # the uninterrupted run; only the killed one needs a process
     proc = subprocess.Popen([sys.executable, script, "train", c], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -61,7 +76,7 @@ def test_resume_after_sigkill_through_the_api_with_a_gym_make_callable(tmp_path)
     finally:
         proc.wait()
     assert len(table(c)) < len(table(a))
-    subprocess.run([sys.executable, script, "resume", c], check=True, env=env)
+    in_process(script, "resume", c)
     # The hidden process's state was found under gymnasium's wrappers and restored: the oracle
     # sees the same mass sequence, so the resumed run equals the uninterrupted one.
     assert table(c) == table(a)

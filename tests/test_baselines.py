@@ -310,11 +310,11 @@ def test_baseline_runs_are_deterministic_and_resume_exactly(tmp_path, agent):
     args = [*PENDULUM, "--agent", agent, "--seed", 4, "--checkpoint-every", 200, "--dynamics", "high",
             "--eval-every", 400, "--eval-episodes", 1, *FAST, *SMALL[agent]]
     a, c = tmp_path / "a", tmp_path / "c"
-    nsrl("train", *args, "--steps", 600, "--out", a)
-    assert len(table(a)) == 4  # 3 training episodes, 1 evaluation
-    # Another process with the same seed (deterministic), stopped at its checkpoint and resumed.
-    nsrl("train", *args, "--steps", 400, "--out", c)
-    nsrl("train", "--resume", c, "--steps", 600)
+    nsrl("train", *args, "--steps", 400, "--out", a)
+    assert len(table(a)) == 3  # 2 training episodes, 1 evaluation
+    # Another run with the same seed (deterministic), stopped at its checkpoint and resumed.
+    nsrl("train", *args, "--steps", 200, "--out", c)
+    nsrl("train", "--resume", c, "--steps", 400)
     assert table(c) == table(a)
     text = (a / "config.toml").read_text()
     section = {"lilac": "[lilac]", "slac": "[slac]", "lstm-sac": "[recurrent]"}[agent]

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import re
 import shlex
-import tomllib
 from pathlib import Path
 
 import tomli_w
 from conftest import nsrl
+
+from nsrl.experiments.sweep.spec import read_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL_NETS = ["--set", "sac.hidden_sizes=[16, 16]", "--set", "sac.batch_size=16",
@@ -46,7 +47,7 @@ def small(argv: list[str], tmp: Path) -> list[str]:
     elif sub == "reproduce":
         argv = [*argv, "--dry-run"]
     elif sub == "sweep":
-        spec = tomllib.loads((ROOT / argv[1]).read_text())
+        spec, _ = read_sweep(ROOT / argv[1])  # its base config merged in
         spec["train"].update(steps=300, eval_every=0, threads=1)
         spec["env"]["kwargs"] = {"max_steps": 100}  # episodes that end within 300 steps, to score
         spec["sac"] = {"hidden_sizes": [16, 16], "batch_size": 16, "learning_starts": 50}
@@ -57,7 +58,7 @@ def small(argv: list[str], tmp: Path) -> list[str]:
     return argv
 
 
-def test_the_quick_start_shell_block_runs(tmp_path, monkeypatch):
+def test_the_quick_start_shell_block_runs(tmp_path, monkeypatch, sweep_in_process):
     monkeypatch.chdir(tmp_path)
     (block,) = quick_start_blocks("bash")
     ran = []

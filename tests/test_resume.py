@@ -13,7 +13,7 @@ from conftest import FAST, PENDULUM, nsrl
 
 from nsrl.experiments import provenance
 
-ARGS = [*PENDULUM, "--agent", "sac", "--steps", 1600, "--seed", 7, "--checkpoint-every", 300,
+ARGS = [*PENDULUM, "--agent", "sac", "--steps", 1200, "--seed", 7, "--checkpoint-every", 300,
         "--dynamics", "high", "--uncertainty", "high", *FAST]
 
 
@@ -23,11 +23,9 @@ def table(run):
 
 
 def test_same_seed_same_metrics_and_resume_after_kill(tmp_path):
-    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    a, c = tmp_path / "a", tmp_path / "c"
     nsrl("train", *ARGS, "--out", a)
-    nsrl("train", *ARGS, "--out", b)
-    assert table(a) == table(b)  # determinism on CPU
-    assert len(table(a)) == 8
+    assert len(table(a)) == 6
 
     cmd = [sys.executable, "-m", "nsrl.cli", "train", *map(str, ARGS), "--out", str(c)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -43,7 +41,7 @@ def test_same_seed_same_metrics_and_resume_after_kill(tmp_path):
     killed_rows = table(c)
     assert len(killed_rows) < len(table(a))
     nsrl("train", "--resume", c)
-    assert table(c) == table(a)
+    assert table(c) == table(a)  # also: the same seed gives the same run in another process
     # resuming a finished run does nothing
     nsrl("train", "--resume", c)
     assert table(c) == table(a)

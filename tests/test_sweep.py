@@ -103,10 +103,11 @@ def test_no_grid_and_bad_options(tmp_path):
         assert p.returncode == 2 and message in p.stderr
 
 
-def test_a_rerun_skips_finished_runs_resumes_interrupted_ones_and_reports_failures(tmp_path):
+def test_a_rerun_skips_finished_runs_resumes_interrupted_ones_and_reports_failures(
+        tmp_path, sweep_in_process):
     path = sweep_file(tmp_path, '"train.seed" = [0, 1]\n"env.hidden" = [["m=0.5:2.0"], ["nope=1:2"]]')
     out = tmp_path / "out"
-    p = nsrl("sweep", path, "--out", out, "--workers", "2", check=False)
+    p = nsrl("sweep", path, "--out", out, "--workers", "1", check=False)
     assert p.returncode == 1  # the two runs on a hidden parameter Pendulum lacks fail, twice each
     assert p.stdout.count("failed twice") == 2
     assert p.stdout.splitlines()[-1].startswith("sweep: 4/4 runs, 0 running, 2 failed, 0 left")

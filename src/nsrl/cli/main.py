@@ -21,6 +21,12 @@ def _task(text: str) -> list[float]:
         raise UsageError(f"bad --task {text!r}: expected comma-separated numbers, e.g. 0.5,-0.2") from None
 
 
+def _echo() -> Any:
+    """Print lines to the stdout of now (a sweep's threads may redirect it later)."""
+    out = sys.stdout
+    return lambda line: print(line, file=out, flush=True)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from nsrl.agents import AGENTS  # the registry: an agent registered anywhere is listed
     p = OneLineParser(prog="nsrl", description="RL in non-stationary environments (TDE + OGD and baselines)")
@@ -222,7 +228,7 @@ def cmd_sweep(a: argparse.Namespace) -> int:
     from nsrl.experiments.sweep import sweep
 
     result = sweep(a.file, a.out, backend=a.backend, workers=a.workers, address=a.address,
-                   echo=lambda line: print(line, flush=True), live=sys.stdout.isatty())
+                   echo=_echo(), live=sys.stdout.isatty())
     return 1 if result["failed"] else 0
 
 
@@ -256,7 +262,7 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
     if a.out is None:
         raise UsageError("reproduce needs --out DIR (or --dry-run)")
     result = reproduce(a.figures, a.budget, a.out, backend=a.backend, workers=a.workers, address=a.address,
-                       config_dir=a.configs or CONFIG_DIR, echo=lambda line: print(line, flush=True),
+                       config_dir=a.configs or CONFIG_DIR, echo=_echo(),
                        live=sys.stdout.isatty(), command=shlex.join(portable_argv(["nsrl", *a.argv])))
     return 1 if result["failed"] else 0
 

@@ -21,17 +21,27 @@ def die_with_parent() -> None:
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
+def train_argv(run: SweepRun) -> list[str]:
+    """The ``nsrl`` arguments that start ``run``, or resume it."""
+    if status(run) == "new":
+        return ["train", "--config", str(run.config_file), "--out", str(run.out)]
+    # with the sweep's step target, which may have grown since the run started
+    return ["train", "--resume", str(run.out), "--steps", str(run.config.train.steps)]
+
+
+def last_line(stderr: str) -> str:
+    """What a run's failure is reported by: the last line it wrote to stderr."""
+    lines = [ln for ln in stderr.strip().splitlines() if ln.strip()]
+    return lines[-1] if lines else ""
+
+
 def train_once(run: SweepRun) -> tuple[int, str]:
     """One ``nsrl train`` process for ``run`` (start or resume); ``(exit status, last error line)``."""
-    if status(run) == "new":
-        cmd = ["train", "--config", str(run.config_file), "--out", str(run.out)]
-    else:  # with the sweep's step target, which may have grown since the run started
-        cmd = ["train", "--resume", str(run.out), "--steps", str(run.config.train.steps)]
+    cmd = train_argv(run)
     env = {**os.environ, "OMP_NUM_THREADS": str(run.config.train.threads or 1)}
     proc = subprocess.run([sys.executable, "-m", "nsrl.cli", *cmd], capture_output=True, text=True, env=env,
                           preexec_fn=die_with_parent if sys.platform == "linux" else None)
-    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
-    return proc.returncode, lines[-1] if lines else ""
+    return proc.returncode, last_line(proc.stderr)
 
 
 def cores() -> int:
