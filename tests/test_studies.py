@@ -3,7 +3,6 @@
 import contextlib
 import importlib.util
 import io
-import os
 import re
 import runpy
 import subprocess
@@ -15,11 +14,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def script(path: str, *args, check: bool = True) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONHASHSEED": "0", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([sys.executable, str(ROOT / path), *map(str, args)], capture_output=True,
-                          text=True, env=env, timeout=600)
-    if check and proc.returncode != 0:
+def script(path: str, *args) -> subprocess.CompletedProcess:
+    """The study, in this process (:func:`study_in_process`); its failure fails the test."""
+    proc = study_in_process(path, *args)
+    if proc.returncode != 0:
         raise AssertionError(f"{path} {args} failed ({proc.returncode}):\n{proc.stderr}")
     return proc
 
@@ -46,7 +44,10 @@ def load(path: str):
 def study_in_process(path: str, *args) -> subprocess.CompletedProcess:
     """A study run as ``python STUDY ARGS`` would run it, in this process (no torch import to pay)."""
     out, err = io.StringIO(), io.StringIO()
+    import torch
+
     saved = sys.argv, list(sys.path)
+    torch_state = torch.get_num_threads(), torch.get_rng_state()
     sys.argv, sys.path[:0] = [str(ROOT / path), *map(str, args)], [str((ROOT / path).parent)]
     code = 0
     try:
@@ -56,6 +57,8 @@ def study_in_process(path: str, *args) -> subprocess.CompletedProcess:
         code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
     finally:
         sys.argv, sys.path[:] = saved[0], saved[1]
+        torch.set_num_threads(torch_state[0])
+        torch.set_rng_state(torch_state[1])
     return subprocess.CompletedProcess([path, *args], code, out.getvalue(), err.getvalue())
 
 
