@@ -22,7 +22,10 @@ def test_one_line_per_update_and_the_rate_counts_only_this_process():
         task.update(700, "x")
         task.update(800)
         assert task.rate > 0 and task.eta() is not None
-    assert [ln.split(",")[0] for ln in lines] == ["train: 700/1000 steps", "train: 800/1000 steps"]
+        task.update(900, lambda t: f"{t.completed - t.start} done here")  # after the count is set
+    assert [ln.split(",")[0] for ln in lines] == ["train: 700/1000 steps", "train: 800/1000 steps",
+                                                 "train: 900/1000 steps"]
+    assert lines[2].startswith("train: 900/1000 steps, 300 done here, ETA")
     assert lines[1].startswith("train: 800/1000 steps, x, ETA")  # the detail stays until changed
 
 

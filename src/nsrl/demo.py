@@ -116,7 +116,7 @@ def draw(track: dict[str, Any], run: Path, png: Path, title: str, learning_start
     shipped = shipped_curves(edges)
     centers = (edges[:-1] + edges[1:]) / 2
     if shipped is not None:
-        label = f"tde-ogd, shipped 30k-step runs (seeds 0-{len(shipped) - 1}, 95% band)"
+        label = f"tde-ogd, shipped 30k-step runs, seeds 0-{len(shipped) - 1}, 95% band"
         draw_band(ax, centers, shipped, label, "tab:blue")
     # The first learning_starts steps of every run are uniform random actions: shaded, so that the
     # demo's short run is not read as ahead of the long ones there.

@@ -56,13 +56,15 @@ class Task:
         return (f"{self.name}: {self.completed}/{self.total} {self.unit}{info},"
                 f" ETA {fmt_seconds(self.eta())}, {fmt_seconds(self.elapsed)} so far")
 
-    def update(self, completed: int | None = None, info: str | None = None, advance: int = 0) -> None:
-        """Set (``completed``) or add to (``advance``) the count, and the detail text. Plain output
-        prints a line per update, or (``lines``) as the count crosses each ``total/lines``."""
+    def update(self, completed: int | None = None, info: str | Callable[[Task], str] | None = None,
+               advance: int = 0) -> None:
+        """Set (``completed``) or add to (``advance``) the count, and the detail text (or a function
+        of the task that gives it, called after the count is set, e.g. to show the rate). Plain
+        output prints a line per update, or (``lines``) as the count crosses each ``total/lines``."""
         before = self.completed
         self.completed = (self.completed if completed is None else completed) + advance
         if info is not None:
-            self.info = info
+            self.info = info(self) if callable(info) else info
         d = self.display
         if d._rich is not None:
             d._rich.update(self._id, completed=self.completed, info=self.info)

@@ -184,7 +184,7 @@ class Run:
             last_return = "-"
 
             def show() -> None:
-                bar.update(loop.step, f"{bar.rate:.0f} steps/s, last return {last_return}")
+                bar.update(loop.step, lambda t: f"{t.rate:.0f} steps/s, last return {last_return}")
 
             try:
                 while loop.step < cfg.train.steps:
