@@ -8,6 +8,7 @@ besides the observation). ``sac`` and ``oracle`` differ only in their context.
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -27,11 +28,13 @@ from nsrl.agents.sac_core import (  # noqa: F401  (SACConfig, adam, OptimizerFac
 )
 from nsrl.agents.sac_fused import FusedSACUpdate
 from nsrl.agents.sac_losses import actor_loss, critic_loss, soft_target
+from nsrl.errors import UsageError
 
 
 class SACLearner(SACCore):
     """SAC's parts (:class:`SACCore`) and one gradient step. ``make_optimizer`` picks the update
-    rule (e.g. Adam through OGD)."""
+    rule (e.g. Adam through OGD). ``seeds``/``generators``: a pack (:class:`SACCore`), which takes
+    the fused update."""
 
     def __init__(
         self,
@@ -39,9 +42,14 @@ class SACLearner(SACCore):
         act_dim: int,
         cfg: SACConfig,
         make_optimizer: OptimizerFactory = adam,
+        seeds: int = 1,
+        generators: Sequence[torch.Generator] | None = None,
     ) -> None:
         self.cfg = cfg
-        super().__init__(obs_dim, obs_dim, act_dim, cfg, make_optimizer)
+        if seeds > 1 and (cfg.update != "fused" or cfg.parallel_update or cfg.compile):
+            raise UsageError("a pack of seeds trains with sac.update = 'fused'"
+                             " (no parallel_update, no compile)")
+        super().__init__(obs_dim, obs_dim, act_dim, cfg, make_optimizer, seeds=seeds, generators=generators)
         self._pool: ThreadPoolExecutor | None = None
         if cfg.parallel_update:
             self._snapshot = TwinQ(obs_dim, act_dim, cfg.hidden_sizes).requires_grad_(False)
@@ -66,8 +74,13 @@ class SACLearner(SACCore):
         return "bf16" if asked and hardware.bf16_matmuls_run() else "fp32"
 
     def update(self, batch: Batch) -> torch.Tensor:
-        """One SAC step; returns stats ``[critic_loss, actor_loss, alpha, q_mean, entropy]``."""
-        return self._step(batch)
+        """One SAC step; returns stats ``[critic_loss, actor_loss, alpha, q_mean, entropy]``, per
+        seed (``(K, 5)``) for a batch of ``(K, B, .)`` tensors, ``(5,)`` for a one-seed ``(B, .)``."""
+        if not isinstance(self._step, FusedSACUpdate) or batch.obs_BO.dim() == 3:
+            return self._step(batch)
+        one = Batch(*(t.unsqueeze(0) for t in (batch.obs_BO, batch.act_BA, batch.rew_B, batch.next_obs_BO,
+                                                batch.terminated_B)))
+        return self._step(one)[0]
 
     def _update(self, batch: Batch) -> torch.Tensor:
         alpha = self.log_alpha.detach().exp()

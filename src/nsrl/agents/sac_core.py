@@ -10,7 +10,7 @@ actor's or the critic's optimizer (e.g. a recurrent encoder) to it. The fused up
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -117,6 +117,12 @@ class SACCore:
     """The actor, the twin critics and their targets, ``log_alpha`` and the target entropy, and
     the three optimizers, built in this order (so a seed gives the same networks in every agent).
 
+    ``seeds`` seeds are stacked on each parameter's first axis (a pack; one seed is a pack of
+    one): the actor is ``seeds`` members, the critic ``2 * seeds``, ``log_alpha`` has ``seeds``
+    entries. ``generators`` (one per seed) draw each seed's initial weights and its update noise,
+    so that a seed's run does not depend on its pack; ``None`` (one seed only) uses torch's
+    global generator.
+
     ``actor_in`` and ``critic_in`` are the inputs the actor and the critics see besides the
     action; ``actor_also`` / ``critic_also`` are parameters that share the actor's / critic's
     optimizer (put first in it), ``target_also`` / ``critic_also`` the matching target and
@@ -134,14 +140,24 @@ class SACCore:
         actor_also: Iterable[nn.Parameter] = (),
         critic_also: Iterable[nn.Parameter] = (),
         target_also: Iterable[nn.Parameter] = (),
+        seeds: int = 1,
+        generators: Sequence[torch.Generator] | None = None,
     ) -> None:
+        if generators is not None and len(generators) != seeds:
+            raise ValueError(f"a pack of {seeds} seeds needs {seeds} generators, got {len(generators)}")
+        if generators is None and seeds != 1:
+            raise ValueError("a pack of several seeds needs a generator per seed")
         critic_also, target_also = list(critic_also), list(target_also)
-        self.actor = TanhGaussianActor(actor_in, act_dim, cfg.hidden_sizes)
-        self.critic = TwinQ(critic_in, act_dim, cfg.hidden_sizes)
-        self.critic_target = TwinQ(critic_in, act_dim, cfg.hidden_sizes)
+        self.seeds = seeds
+        self.generators: list[torch.Generator | None] = list(generators) if generators else [None]
+        self.actor = TanhGaussianActor(actor_in, act_dim, cfg.hidden_sizes, seeds, generators)
+        self.critic = TwinQ(critic_in, act_dim, cfg.hidden_sizes, seeds, generators)
+        self.critic_target = TwinQ(critic_in, act_dim, cfg.hidden_sizes, seeds, generators)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
-        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.init_alpha))))
+        # One seed: a 0-d tensor, as a seed's slice of a pack's (K,) and every older checkpoint.
+        shape = () if seeds == 1 else (seeds,)
+        self.log_alpha = nn.Parameter(torch.full(shape, float(np.log(cfg.init_alpha))))
         self.target_entropy = -float(act_dim) if cfg.target_entropy is None else float(cfg.target_entropy)
         self.actor_opt = make_optimizer([*actor_also, *self.actor.parameters()], cfg.lr)
         self.critic_opt = make_optimizer([*critic_also, *self.critic.parameters()], cfg.lr)

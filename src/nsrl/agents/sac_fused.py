@@ -19,13 +19,14 @@ which, and ``SACConfig`` refuses a forced bf16 that would not run).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
 from nsrl.agents.buffers import Batch
-from nsrl.agents.networks import LOG_STD_MAX, LOG_STD_MIN, EnsembleMLP
+from nsrl.agents.networks import LOG_STD_MAX, LOG_STD_MIN, EnsembleMLP, twin_inputs
 
 if TYPE_CHECKING:
     from nsrl.agents.sac_core import SACCore
@@ -75,9 +76,11 @@ class MLPPass:
         # more than it saves there.
         self.low = [bf16 and 0 < i < last for i in range(len(self.layers))]
         self._inputs: list[torch.Tensor] = []
+        self._shared = False
 
     def forward(self, x: torch.Tensor, save: bool = False) -> torch.Tensor:
-        h = x.expand(self.n, *x.shape) if self.ensemble and x.dim() == 2 else x
+        self._shared = self.ensemble and x.dim() == 2  # one input for every member
+        h = x.expand(self.n, *x.shape) if self._shared else x
         inputs = []
         last = len(self.layers) - 1
         with _Precision() as prec:
@@ -116,7 +119,7 @@ class MLPPass:
         self._inputs = []
         if not input_grad:
             return None
-        return g.sum(0) if self.ensemble and g.dim() == 3 and inputs[0].stride(0) == 0 else g
+        return g.sum(0) if self._shared else g
 
 
 def _tanh_gaussian(
@@ -134,9 +137,19 @@ def _tanh_gaussian(
     return act_BA, logp_BA.sum(-1), log_std_BA, t_BA
 
 
+def seed_noise(generators: Sequence[torch.Generator | None], b: int, a: int) -> torch.Tensor:
+    """Standard-normal noise ``(K, b, a)``, seed ``k``'s rows drawn by ``generators[k]`` (``None``:
+    torch's global generator), so a seed's draws do not depend on the seeds packed beside it."""
+    if len(generators) == 1:
+        return torch.randn(1, b, a, generator=generators[0])
+    return torch.stack([torch.randn(b, a, generator=g) for g in generators])
+
+
 class FusedSACUpdate:
-    """One SAC step on a :class:`~nsrl.agents.sac_core.SACCore` (the same losses, order and random
-    draws as :class:`~nsrl.agents.sac.SACLearner`'s autograd path), gradients by hand."""
+    """One SAC step on a :class:`~nsrl.agents.sac_core.SACCore` of ``K`` seeds (the same losses,
+    order and random draws as :class:`~nsrl.agents.sac.SACLearner`'s autograd path), gradients by
+    hand. Every tensor has the seeds on its first axis; a seed's numbers never mix with another's
+    (each matmul of ``bmm`` is one seed's, reductions run over the batch within a seed)."""
 
     def __init__(self, learner: SACCore, gamma: float, tau: float, bf16: bool) -> None:
         self.learner = learner
@@ -149,49 +162,53 @@ class FusedSACUpdate:
 
     @torch.no_grad()
     def __call__(self, batch: Batch) -> torch.Tensor:
+        """``batch`` holds ``(K, B, .)`` tensors; returns the stats ``(K, 5)``."""
         L = self.learner
-        B, A = batch.act_BA.shape
+        K, B, A = batch.act_BA.shape
+        gens = L.generators
         log_alpha = L.log_alpha
-        alpha = log_alpha.detach().exp()
+        alpha_K1 = log_alpha.detach().exp().view(K, 1)
 
-        # Target (sac_losses.soft_target): a' ~ pi(s'), min_k Q'_k(s', a') - alpha log pi(a'|s').
+        # Target (sac_losses.soft_target): a' ~ pi(s'), min_j Q'_j(s', a') - alpha log pi(a'|s').
         mean_n, raw_n = self.actor.forward(batch.next_obs_BO).chunk(2, dim=-1)
-        next_act, next_logp, _, _ = _tanh_gaussian(mean_n, raw_n, torch.randn_like(mean_n))
-        next_q = self.target.forward(torch.cat([batch.next_obs_BO, next_act], -1)).squeeze(-1).min(0).values
-        target_B = batch.rew_B + self.gamma * (1.0 - batch.terminated_B) * (next_q - alpha * next_logp)
+        next_act, next_logp, _, _ = _tanh_gaussian(mean_n, raw_n, seed_noise(gens, B, A))
+        next_in = twin_inputs(torch.cat([batch.next_obs_BO, next_act], -1))
+        next_q = self.target.forward(next_in).view(K, 2, B).min(1).values
+        target_KB = batch.rew_B + self.gamma * (1.0 - batch.terminated_B) * (next_q - alpha_K1 * next_logp)
 
-        # Critic (sac_losses.critic_loss): 0.5 * sum_k mean_b (Q_k - target)^2.
-        sa_BI = torch.cat([batch.obs_BO, batch.act_BA], -1)
-        q_KB = self.critic.forward(sa_BI, save=True).squeeze(-1)
-        err_KB = q_KB - target_B
-        c_loss = 0.5 * err_KB.pow(2).mean(1).sum()
-        self.critic.backward((err_KB / B).unsqueeze(-1))
+        # Critic (sac_losses.critic_loss): 0.5 * sum_j mean_b (Q_j - target)^2, per seed.
+        sa = twin_inputs(torch.cat([batch.obs_BO, batch.act_BA], -1))
+        q_K2B = self.critic.forward(sa, save=True).view(K, 2, B)
+        err_K2B = q_K2B - target_KB.unsqueeze(1)
+        c_loss_K = 0.5 * err_K2B.pow(2).mean(2).sum(1)
+        self.critic.backward((err_K2B / B).view(2 * K, B, 1))
         L.critic_opt.step()
 
-        # Actor (sac_losses.actor_loss): mean_b [alpha log pi(a|s) - min_k Q_k(s, a)], a = tanh(pre).
+        # Actor (sac_losses.actor_loss): mean_b [alpha log pi(a|s) - min_j Q_j(s, a)], a = tanh(pre).
         mean_BA, raw_BA = self.actor.forward(batch.obs_BO, save=True).chunk(2, dim=-1)
-        eps_BA = torch.randn_like(mean_BA)
+        eps_BA = seed_noise(gens, B, A)
         act_BA, logp_B, log_std_BA, t_BA = _tanh_gaussian(mean_BA, raw_BA, eps_BA)
-        qa_KB = self.critic.forward(torch.cat([batch.obs_BO, act_BA], -1), save=True).squeeze(-1)
-        qmin_B, k_B = qa_KB.min(0)
-        a_loss = (alpha * logp_B - qmin_B).mean()
-        # dL/dQ_k = -1/B on the minimising Q; through the (frozen) critic to its action input.
-        g_q = torch.zeros_like(qa_KB).scatter_(0, k_B.unsqueeze(0), -1.0 / B)
-        g_in = self.critic.backward(g_q.unsqueeze(-1), weight_grads=False, input_grad=True)
+        sa_pi = twin_inputs(torch.cat([batch.obs_BO, act_BA], -1))
+        qa_K2B = self.critic.forward(sa_pi, save=True).view(K, 2, B)
+        qmin_KB, j_KB = qa_K2B.min(1)
+        a_loss_K = (alpha_K1 * logp_B - qmin_KB).mean(1)
+        # dL/dQ_j = -1/B on the minimising Q; through the (frozen) critic to its action input.
+        g_q = torch.zeros_like(qa_K2B).scatter_(1, j_KB.unsqueeze(1), -1.0 / B)
+        g_in = self.critic.backward(g_q.view(2 * K, B, 1), weight_grads=False, input_grad=True)
         assert g_in is not None
-        g_act = g_in[:, -A:]
+        g_act = g_in.view(K, 2, B, -1).sum(1)[..., -A:]
         # logp = sum(-eps^2/2 - log_std - log(2 pi)/2 - log(1 - tanh(pre)^2)); d/dpre of the last
         # term is 2 tanh(pre) = 2 a; pre = mean + exp(log_std) * eps with eps held fixed.
-        g_logp = alpha / B
+        g_logp = (alpha_K1 / B).unsqueeze(-1)
         g_pre = g_act * (1.0 - act_BA.pow(2)) + (2.0 * g_logp) * act_BA
         g_log_std = g_pre * (log_std_BA.exp() * eps_BA) - g_logp
         g_raw = g_log_std * (_LOG_STD_SCALE * (1.0 - t_BA.pow(2)))
         self.actor.backward(torch.cat([g_pre, g_raw], -1))
         L.actor_opt.step()
 
-        # Temperature (sac_losses.alpha_loss): d/dlog_alpha of -mean(log_alpha (logp + H)).
+        # Temperature (sac_losses.alpha_loss): d/dlog_alpha of -mean(log_alpha (logp + H)), per seed.
         assert log_alpha.grad is not None
-        log_alpha.grad.copy_(-(logp_B + L.target_entropy).mean())
+        log_alpha.grad.copy_(-(logp_B + L.target_entropy).mean(1).view_as(log_alpha))
         L.alpha_opt.step()
         torch._foreach_lerp_(L.target_params, L.online_params, self.tau)
-        return torch.stack([c_loss, a_loss, alpha, q_KB.mean(), -logp_B.mean()])
+        return torch.stack([c_loss_K, a_loss_K, alpha_K1[:, 0], q_K2B.mean((1, 2)), -logp_B.mean(1)], 1)

@@ -1,0 +1,78 @@
+"""Packs: K seeds' SAC learners stacked into one, each seed's numbers its own. A seed's weights
+and statistics are the same, bit for bit, in a pack of one and in a pack of several."""
+
+import pytest
+import torch
+
+from nsrl.agents.buffers import Batch
+from nsrl.agents.sac import SACConfig, SACLearner
+from nsrl.errors import UsageError
+
+CFG = SACConfig(hidden_sizes=[32, 32], batch_size=16)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Bit for bit holds at one torch thread (what sweeps give each run): with more, oneDNN splits
+    one seed's matmul across threads differently in a pack of one than in a pack of several."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+SEEDS = [3, 11, 4, 25]
+
+
+def gens(seeds):
+    return [torch.Generator().manual_seed(s) for s in seeds]
+
+
+def seed_batch(seed: int, step: int, b: int = 16, obs: int = 5, act: int = 2) -> list[torch.Tensor]:
+    g = torch.Generator().manual_seed(seed * 1000 + step)
+    return [torch.randn(b, obs, generator=g), torch.rand(b, act, generator=g) * 2 - 1,
+            torch.randn(b, generator=g), torch.randn(b, obs, generator=g),
+            (torch.rand(b, generator=g) < 0.1).float()]
+
+
+def stacked(seeds, step) -> Batch:
+    parts = [seed_batch(s, step) for s in seeds]
+    return Batch(*(torch.stack(ts) for ts in zip(*parts, strict=True)))
+
+
+def member(learner: SACLearner, k: int) -> list[torch.Tensor]:
+    """Seed ``k``'s parameters: its actor member, its two critics and their targets, log_alpha."""
+    out = [p[k] for p in learner.actor.parameters()]
+    out += [p[2 * k:2 * k + 2] for p in [*learner.critic.parameters(), *learner.critic_target.parameters()]]
+    return [*out, learner.log_alpha.reshape(-1)[k]]
+
+
+def test_a_seed_learns_the_same_in_a_pack_of_one_and_a_pack_of_four():
+    pack = SACLearner(5, 2, CFG, seeds=len(SEEDS), generators=gens(SEEDS))
+    alone = {s: SACLearner(5, 2, CFG, seeds=1, generators=gens([s])) for s in SEEDS}
+    for k, s in enumerate(SEEDS):  # the same initial weights
+        assert all(torch.equal(a, b) for a, b in zip(member(pack, k), member(alone[s], 0), strict=True))
+    for step in range(6):
+        stats = pack.update(stacked(SEEDS, step))
+        assert stats.shape == (len(SEEDS), 5)
+        for k, s in enumerate(SEEDS):
+            own = alone[s].update(stacked([s], step))
+            assert torch.equal(stats[k], own[0]), (step, s)
+    for k, s in enumerate(SEEDS):
+        assert all(torch.equal(a, b) for a, b in zip(member(pack, k), member(alone[s], 0), strict=True))
+    # and the seeds did learn different things
+    assert not torch.equal(member(pack, 0)[0], member(pack, 1)[0])
+
+
+def test_a_one_seed_batch_without_a_seed_axis_is_a_pack_of_one():
+    a = SACLearner(5, 2, CFG, seeds=1, generators=gens([7]))
+    b = SACLearner(5, 2, CFG, seeds=1, generators=gens([7]))
+    for step in range(3):
+        two_d = a.update(Batch(*seed_batch(7, step)))
+        three_d = b.update(stacked([7], step))
+        assert two_d.shape == (5,) and torch.equal(two_d, three_d[0])
+
+
+def test_a_pack_takes_the_fused_update_and_a_generator_per_seed():
+    with pytest.raises(UsageError, match=r"a pack of seeds trains with sac.update = 'fused'"):
+        SACLearner(5, 2, SACConfig(update="autograd"), seeds=2, generators=gens([1, 2]))
+    with pytest.raises(ValueError, match="needs 3 generators"):
+        SACLearner(5, 2, CFG, seeds=3, generators=gens([1, 2]))
