@@ -76,3 +76,38 @@ def test_a_pack_takes_the_fused_update_and_a_generator_per_seed():
         SACLearner(5, 2, SACConfig(update="autograd"), seeds=2, generators=gens([1, 2]))
     with pytest.raises(ValueError, match="needs 3 generators"):
         SACLearner(5, 2, CFG, seeds=3, generators=gens([1, 2]))
+
+
+def same(a, b) -> bool:
+    """Nested states equal, tensors bit for bit."""
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, torch.Tensor):
+        return isinstance(b, torch.Tensor) and a.shape == b.shape and torch.equal(a, b)
+    return a == b
+
+
+def test_a_seeds_state_in_a_pack_is_its_state_alone_and_a_pack_can_be_put_together_from_them():
+    pack = SACLearner(5, 2, CFG, seeds=len(SEEDS), generators=gens(SEEDS))
+    alone = {s: SACLearner(5, 2, CFG, seeds=1, generators=gens([s])) for s in SEEDS}
+    for k, s in enumerate(SEEDS):
+        assert same(pack.seed_state(k), alone[s].state_dict())  # before any step: no optimizer state
+    for step in range(3):
+        pack.update(stacked(SEEDS, step))
+        for s in SEEDS:
+            alone[s].update(stacked([s], step))
+    for k, s in enumerate(SEEDS):
+        assert same(pack.seed_state(k), alone[s].state_dict()), s
+    # A new pack of the seeds in another order, from the single learners' states, goes on as they do.
+    order = [25, 3, 11]
+    again = SACLearner(5, 2, CFG, seeds=3, generators=gens([0, 0, 0]))  # their states come with the seeds
+    for k, s in enumerate(order):
+        again.load_seed_state(k, alone[s].state_dict())
+    for step in range(3, 5):
+        stats = again.update(stacked(order, step))
+        for k, s in enumerate(order):
+            assert torch.equal(stats[k], alone[s].update(stacked([s], step))[0])
+    for k, s in enumerate(order):
+        assert same(again.seed_state(k), alone[s].state_dict())

@@ -131,7 +131,47 @@ class SACLearner(SACCore):
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
             "alpha_opt": self.alpha_opt.state_dict(),
+            **self._generator_state(0),
         }
+
+    def _generator_state(self, k: int) -> dict[str, Any]:
+        g = self.generators[k]  # None: torch's global generator, which the run saves
+        return {} if g is None else {"generator": g.get_state()}
+
+    MODULES = ("actor", "critic", "critic_target")
+    OPTIMIZERS = ("actor_opt", "critic_opt", "alpha_opt")
+
+    def seed_state(self, k: int) -> dict[str, Any]:
+        """Seed ``k``'s part of a pack's :meth:`state_dict`: exactly what a pack of one of that
+        seed would hold (its checkpoint is a single run's)."""
+        n = self.seeds
+        state: dict[str, Any] = {
+            name: {key: _seed_rows(t, k, n).clone() for key, t in getattr(self, name).state_dict().items()}
+            for name in self.MODULES
+        }
+        state["log_alpha"] = self.log_alpha.detach().reshape(-1)[k].clone()
+        for name in self.OPTIMIZERS:
+            state[name] = getattr(self, name).seed_state_dict(k, n)
+        return {**state, **self._generator_state(k)}
+
+    def load_seed_state(self, k: int, state: dict[str, Any]) -> None:
+        """Put seed ``k``'s state (:meth:`seed_state`, or a pack of one's :meth:`state_dict`)."""
+        n = self.seeds
+        with torch.no_grad():
+            for name in self.MODULES:
+                for key, t in getattr(self, name).state_dict().items():
+                    _seed_rows(t, k, n).copy_(state[name][key])
+            self.log_alpha.view(-1)[k] = state["log_alpha"]
+        for name in self.OPTIMIZERS:
+            getattr(self, name).load_seed_state_dict(k, n, state[name])
+        self._load_generator(k, state)
+
+    def _load_generator(self, k: int, state: dict[str, Any]) -> None:
+        g = self.generators[k]
+        if (g is None) != ("generator" not in state):
+            raise ValueError("a seed's state and its learner disagree on whether it has its own generator")
+        if g is not None:
+            g.set_state(state["generator"])
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.actor.load_state_dict(state["actor"])
@@ -142,6 +182,13 @@ class SACLearner(SACCore):
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.alpha_opt.load_state_dict(state["alpha_opt"])
+        self._load_generator(0, state)
+
+
+def _seed_rows(t: torch.Tensor, k: int, seeds: int) -> torch.Tensor:
+    """Seed ``k``'s rows of a pack's tensor (the seeds on its first axis): a view."""
+    per = t.shape[0] // seeds
+    return t[k * per:(k + 1) * per]
 
 
 class SACAgent(Agent):

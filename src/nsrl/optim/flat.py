@@ -13,6 +13,9 @@ from typing import Any
 import torch
 from torch import nn
 
+PAD = 64
+"""Elements the flat buffer is padded to a multiple of (16 float lanes of AVX-512, 4 at a time)."""
+
 
 class FlatParams:
     """Re-points parameters (``.data`` and ``.grad``) to views of flat ``data``/``grad`` tensors.
@@ -28,8 +31,12 @@ class FlatParams:
             raise ValueError("FlatParams needs at least one parameter that requires grad")
         dtype = self.params[0].dtype
         n = sum(p.numel() for p in self.params)
-        self.data = torch.empty(n, dtype=dtype)
-        self.grad = torch.zeros(n, dtype=dtype)
+        # The optimizer steps a buffer padded to whole SIMD blocks (zeros, never moved): every
+        # element then takes the kernel's vector path, none its scalar tail, so an element's
+        # arithmetic does not depend on where it lies, e.g. its seed's place in a pack.
+        padded = -(-n // PAD) * PAD
+        storage, grad_storage = torch.zeros(padded, dtype=dtype), torch.zeros(padded, dtype=dtype)
+        self.data, self.grad = storage[:n], grad_storage[:n]
         offset = 0
         for p in self.params:
             k = p.numel()
@@ -37,15 +44,29 @@ class FlatParams:
             p.data = self.data[offset : offset + k].view_as(p)
             p.grad = self.grad[offset : offset + k].view_as(p)
             offset += k
-        # The whole buffer as one parameter, for optimizers that should see a single tensor.
-        self.param = nn.Parameter(self.data, requires_grad=False)
-        self.param.grad = self.grad
+        # The whole (padded) buffer as one parameter, for optimizers that should see a single tensor.
+        self.param = nn.Parameter(storage, requires_grad=False)
+        self.param.grad = grad_storage
 
     def __len__(self) -> int:
         return self.data.numel()
 
     def zero_grad(self) -> None:
         self.grad.zero_()
+
+    def seed_index(self, k: int, seeds: int) -> torch.Tensor:
+        """Where seed ``k`` of a pack of ``seeds`` lies in the flat buffer: every parameter holds
+        the seeds on its first axis, so seed ``k`` owns the ``k``-th of ``seeds`` equal runs of each
+        parameter's elements. Indexing a flat tensor with it gives what a pack of one holds."""
+        parts, offset = [], 0
+        for p in self.params:
+            n = p.numel()
+            if n % seeds:
+                raise ValueError(f"a parameter of shape {tuple(p.shape)} does not split into {seeds} seeds")
+            per = n // seeds
+            parts.append(torch.arange(offset + k * per, offset + (k + 1) * per))
+            offset += n
+        return torch.cat(parts)
 
     def check_views(self) -> None:
         """Raise if some code replaced a parameter's storage or gradient (views broken)."""
@@ -95,14 +116,54 @@ class FlatAdam(torch.optim.Optimizer):
         step = state["step"]
         step.add_(1)
         torch._fused_adam_(
-            [self.flat.param], [self.flat.grad], [state["exp_avg"]], [state["exp_avg_sq"]], [], [step],
+            [self.flat.param], [self.flat.param.grad], [state["exp_avg"]], [state["exp_avg_sq"]], [], [step],
             amsgrad=False, lr=group["lr"], beta1=group["betas"][0], beta2=group["betas"][1],
             weight_decay=group["weight_decay"], eps=group["eps"], maximize=group["maximize"],
         )
 
     def state_dict(self) -> dict[str, Any]:
-        return self.inner.state_dict()
+        """Adam's state without the buffer's padding (as saved before there was any)."""
+        state = self.inner.state_dict()
+        inner = state["state"].get(0)
+        if inner is not None:
+            n = len(self.flat)
+            state = {**state, "state": {0: {**inner, "exp_avg": inner["exp_avg"][:n].clone(),
+                                             "exp_avg_sq": inner["exp_avg_sq"][:n].clone()}}}
+        return state
+
+    def seed_state_dict(self, k: int, seeds: int) -> dict[str, Any]:
+        """Seed ``k``'s part of :meth:`state_dict` (a pack's seeds share only the step count)."""
+        state = self.inner.state_dict()
+        idx = self.flat.seed_index(k, seeds)
+        inner = state["state"].get(0)
+        if inner is not None:
+            inner = {**inner, "exp_avg": inner["exp_avg"][idx], "exp_avg_sq": inner["exp_avg_sq"][idx]}
+            state = {**state, "state": {0: inner}}
+        return state
+
+    def load_seed_state_dict(self, k: int, seeds: int, state: dict[str, Any]) -> None:
+        """Put seed ``k``'s part (:meth:`seed_state_dict`, or a pack of one's :meth:`state_dict`)."""
+        mine = self.inner.state.get(self.flat.param)
+        theirs = state["state"].get(0)
+        if theirs is None:
+            if mine is not None:
+                raise ValueError("the seeds of a pack must have taken the same number of steps")
+            return
+        if mine is None:  # a pack put together from its seeds' states: the first seed makes room
+            mine = self.inner.state[self.flat.param] = {
+                "step": theirs["step"].clone(), "exp_avg": torch.zeros_like(self.flat.param),
+                "exp_avg_sq": torch.zeros_like(self.flat.param)}
+        if not torch.equal(mine["step"], theirs["step"]):
+            raise ValueError("the seeds of a pack must have taken the same number of steps")
+        idx = self.flat.seed_index(k, seeds)
+        mine["exp_avg"][idx] = theirs["exp_avg"]
+        mine["exp_avg_sq"][idx] = theirs["exp_avg_sq"]
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        inner = state["state"].get(0)
+        if inner is not None:
+            pad = self.flat.param.numel() - len(self.flat)
+            moments = {k: torch.cat([inner[k], inner[k].new_zeros(pad)]) for k in ("exp_avg", "exp_avg_sq")}
+            state = {**state, "state": {0: {**inner, **moments}}}
         self.inner.load_state_dict(state)
         self.param_groups = self.inner.param_groups  # torch rebuilt the list
