@@ -8,18 +8,23 @@ from nsrl.agents.base import (
     AGENT_SECTIONS,
     AGENTS,
     CONFIG_SECTIONS,
+    PACKS,
     Agent,
     AgentBuild,
     Context,
+    NoContext,
+    OracleContext,
     SpaceSpec,
     make_agent,
+    make_pack,
     register_agent,
     register_config,
+    register_pack,
 )
 from nsrl.agents.baselines.lilac import LILACAgent, LILACConfig
 from nsrl.agents.baselines.recurrent import RecurrentConfig, RecurrentSACAgent
 from nsrl.agents.baselines.slac import SLACAgent, SLACConfig
-from nsrl.agents.sac import OracleAgent, SACAgent, SACConfig
+from nsrl.agents.sac import OracleAgent, SACAgent, SACConfig, SACPack
 from nsrl.agents.tde_ogd import OGDConfig, TDEAgent, TDEAgentConfig
 
 _SAC = {"sac": SACConfig}
@@ -27,6 +32,8 @@ _TDE = {"sac": SACConfig, "tde": TDEAgentConfig}
 _TDE_OGD = {**_TDE, "ogd": OGDConfig}
 register_agent("sac", lambda b: SACAgent(b.spec, b.config.sac, b.seed), _SAC)
 register_agent("oracle", lambda b: OracleAgent(b.spec, b.config.sac, b.seed), _SAC)
+register_pack("sac", lambda b, seeds: SACPack(b.spec, b.config.sac, seeds, NoContext))
+register_pack("oracle", lambda b, seeds: SACPack(b.spec, b.config.sac, seeds, lambda: OracleContext(b.spec)))
 register_agent("tde-ogd", lambda b: TDEAgent(b, "tde-ogd", cyclegan=True, ogd=True), _TDE_OGD)
 register_agent("tde", lambda b: TDEAgent(b, "tde", cyclegan=True, ogd=False), _TDE)
 register_agent("te-ogd", lambda b: TDEAgent(b, "te-ogd", cyclegan=False, ogd=True), _TDE_OGD)
@@ -47,6 +54,7 @@ __all__ = [
     "AGENTS",
     "AGENT_SECTIONS",
     "CONFIG_SECTIONS",
+    "PACKS",
     "Agent",
     "AgentBuild",
     "Context",
@@ -58,12 +66,15 @@ __all__ = [
     "RecurrentSACAgent",
     "SACAgent",
     "SACConfig",
+    "SACPack",
     "SLACAgent",
     "SLACConfig",
     "SpaceSpec",
     "TDEAgent",
     "TDEAgentConfig",
     "make_agent",
+    "make_pack",
     "register_agent",
     "register_config",
+    "register_pack",
 ]

@@ -15,7 +15,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -240,6 +240,36 @@ def register_agent(name: str, factory: AgentFactory, config: dict[str, type] | N
         register_config(section, cls)
     AGENTS[name] = factory
     AGENT_SECTIONS[name] = tuple(config or {})
+
+
+class Pack(Protocol):
+    """Several seeds of one agent kind in one process: ``agents[k]`` is seed ``k``'s agent (it acts
+    in its own env and keeps its own state, as a single run's agent does), and ``update()``, called
+    once after every seed's step, takes all their due gradient steps together."""
+
+    agents: list[Agent]
+
+    def update(self) -> None: ...
+
+
+PackFactory = Callable[[AgentBuild, list[int]], Pack]
+PACKS: dict[str, PackFactory] = {}
+"""The agents that train several seeds as one pack (``nsrl train --seeds``)."""
+
+
+def register_pack(name: str, factory: PackFactory) -> None:
+    """Make ``--agent NAME --seeds ...`` build ``factory(AgentBuild, seeds)`` (``build.seed`` is the
+    first seed's)."""
+    if name not in AGENTS:
+        raise ValueError(f"register agent {name!r} before its pack")
+    PACKS[name] = factory
+
+
+def make_pack(name: str, build: AgentBuild, seeds: list[int]) -> Pack:
+    if name not in PACKS:
+        raise UsageError(f"agent {name!r} does not train in packs yet ({', '.join(PACKS)} do); train its"
+                         " seeds one run each (nsrl sweep does)")
+    return PACKS[name](build, seeds)
 
 
 def make_agent(name: str, build: AgentBuild) -> Agent:

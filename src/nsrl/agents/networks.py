@@ -78,6 +78,17 @@ class EnsembleMLP(nn.Module):
             h = torch.relu(layer(h))
         return self.layers[-1](h)
 
+    def member(self, k: int, x_1BI: torch.Tensor) -> torch.Tensor:
+        """Member ``k`` alone on ``(1, B, in)``: the same ``baddbmm`` on its slice of the weights, so
+        the same numbers as the whole ensemble gives for it."""
+        h = x_1BI
+        last = len(self.layers) - 1
+        for i, layer in enumerate(self.layers):
+            h = torch.baddbmm(layer.bias[k:k + 1], h, layer.weight[k:k + 1])
+            if i < last:
+                h = torch.relu(h)
+        return h
+
 
 def twin_inputs(x_KBI: torch.Tensor) -> torch.Tensor:
     """``(K, B, I)`` -> ``(2K, B, I)``: each seed's input for both of its Q-networks."""
@@ -124,22 +135,30 @@ class TanhGaussianActor(nn.Module):
             state[f"{prefix}trunk.layers.{i}.bias"] = b.view(1, 1, -1)
         super()._load_from_state_dict(state, prefix, *args)
 
-    def dist_params(self, obs_BO: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(mean, log_std)``; input ``(B, O)`` for one seed or ``(K, B, O)`` for ``K`` seeds."""
-        out = self.trunk(obs_BO.unsqueeze(0))[0] if obs_BO.dim() == 2 else self.trunk(obs_BO)
+    def dist_params(
+        self, obs_BO: torch.Tensor, member: int | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(mean, log_std)``; input ``(B, O)`` for one seed (``member`` of a pack, or the one
+        seed) or ``(K, B, O)`` for ``K`` seeds."""
+        if obs_BO.dim() == 3:
+            out = self.trunk(obs_BO)
+        elif member is None or self.seeds == 1:
+            out = self.trunk(obs_BO.unsqueeze(0))[0]
+        else:
+            out = self.trunk.member(member, obs_BO.unsqueeze(0))[0]
         mean_BA, raw_BA = out.chunk(2, dim=-1)
         # Smoothly squash log-std into its range (no dead gradient at a hard clamp).
         log_std_BA = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(raw_BA) + 1)
         return mean_BA, log_std_BA
 
     def sample(
-        self, obs_BO: torch.Tensor, eps_BA: torch.Tensor | None = None
+        self, obs_BO: torch.Tensor, eps_BA: torch.Tensor | None = None, member: int | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised action in [-1, 1] and its log-probability ``logp_B``.
 
         ``eps_BA`` is the standard-normal noise; drawn here when not given.
         """
-        mean_BA, log_std_BA = self.dist_params(obs_BO)
+        mean_BA, log_std_BA = self.dist_params(obs_BO, member)
         std_BA = log_std_BA.exp()
         if eps_BA is None:
             eps_BA = torch.randn_like(mean_BA)  # torch's global generator
@@ -152,5 +171,5 @@ class TanhGaussianActor(nn.Module):
         )
         return act_BA, logp_BA.sum(-1)
 
-    def deterministic(self, obs_BO: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.dist_params(obs_BO)[0])
+    def deterministic(self, obs_BO: torch.Tensor, member: int | None = None) -> torch.Tensor:
+        return torch.tanh(self.dist_params(obs_BO, member)[0])

@@ -8,7 +8,7 @@ besides the observation). ``sac`` and ``oracle`` differ only in their context.
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -203,11 +203,19 @@ class SACAgent(Agent):
         seed: int,
         context: Context | None = None,
         make_optimizer: OptimizerFactory = adam,
+        pack: SACPack | None = None,
     ) -> None:
         self.spec, self.cfg = spec, cfg
         self.context = context if context is not None else NoContext()
         in_dim = spec.obs_dim + self.context.dim
-        self.learner = SACLearner(in_dim, spec.act_dim, cfg, make_optimizer)
+        # One seed is a pack of one: its own learner, its weights and noise from its own generator.
+        # In a pack of several the learner is the pack's and this agent is its seed ``member``.
+        self.pack = pack
+        self.member = 0 if pack is None else len(pack.agents)
+        own = [torch.Generator().manual_seed(seed)]
+        self.learner = pack.learner if pack is not None else SACLearner(
+            in_dim, spec.act_dim, cfg, make_optimizer, seeds=1, generators=own)
+        self.generator = self.learner.generators[self.member]
         self.buffer = ReplayBuffer(cfg.buffer_size, in_dim, spec.act_dim, seed)
         self.rng = np.random.default_rng([seed, 0xAC7])
         self.env_steps = 0
@@ -247,10 +255,12 @@ class SACAgent(Agent):
         else:
             with torch.inference_mode():
                 obs_1O = torch.from_numpy(self._aug).unsqueeze(0)
+                actor = self.learner.actor
                 if explore:
-                    a_t = self.learner.actor.sample(obs_1O)[0]
+                    eps_1A = torch.randn(1, self.spec.act_dim, generator=self.generator)
+                    a_t = actor.sample(obs_1O, eps_1A, self.member)[0]
                 else:
-                    a_t = self.learner.actor.deterministic(obs_1O)
+                    a_t = actor.deterministic(obs_1O, self.member)
                 a = a_t[0].numpy()
         self._act = a
         return self.spec.to_env_action(a)
@@ -274,8 +284,14 @@ class SACAgent(Agent):
             self.env_steps += 1
         self._obs, self._ctx, self._aug = next_obs, next_ctx, next_aug
 
+    def due(self) -> bool:
+        """Whether gradient steps are due after the latest transition."""
+        return self.env_steps >= self.cfg.learning_starts and len(self.buffer) >= self.cfg.batch_size
+
     def update(self) -> None:
-        if self.env_steps < self.cfg.learning_starts or len(self.buffer) < self.cfg.batch_size:
+        if self.pack is not None:
+            return  # the pack steps all its seeds at once, after each of them has stepped its env
+        if not self.due():
             return
         for _ in range(self.cfg.updates_per_step):
             self._stats = self.learner.update(self.buffer.sample(self.cfg.batch_size))
@@ -288,8 +304,10 @@ class SACAgent(Agent):
         return {f"train/{k}": v for k, v in zip(SACLearner.STAT_NAMES, values, strict=True)}
 
     def state_dict(self) -> dict[str, Any]:
+        """This seed's state: in a pack, what the same seed alone would hold."""
         return {
-            "learner": self.learner.state_dict(),
+            "learner": (self.learner.state_dict() if self.pack is None
+                        else self.learner.seed_state(self.member)),
             "buffer": self.buffer.state_dict(),
             "context": self.context.state_dict(),
             "rng": self.rng.bit_generator.state,
@@ -298,7 +316,10 @@ class SACAgent(Agent):
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.learner.load_state_dict(state["learner"])
+        if self.pack is None:
+            self.learner.load_state_dict(state["learner"])
+        else:
+            self.learner.load_seed_state(self.member, state["learner"])
         self.buffer.load_state_dict(state["buffer"])
         self.context.load_state_dict(state["context"])
         self.rng.bit_generator.state = state["rng"]
@@ -313,4 +334,44 @@ class OracleAgent(SACAgent):
 
     def __init__(self, spec: SpaceSpec, cfg: SACConfig, seed: int) -> None:
         super().__init__(spec, cfg, seed, context=OracleContext(spec))
+
+
+class SACPack:
+    """Several seeds of one SAC-based agent kind, learning in one batched learner.
+
+    Each seed has an agent of its own (:attr:`agents`: acting state, context, replay buffer,
+    random streams), which acts in its own env as a single run's agent does; :meth:`update` then
+    takes every seed's due gradient steps as one update of the pack's learner, whose seed ``k`` is
+    ``agents[k]``. A seed's numbers are its own: the same as it would have alone.
+    """
+
+    def __init__(self, spec: SpaceSpec, cfg: SACConfig, seeds: list[int],
+                 context: Callable[[], Context] = NoContext) -> None:
+        if len(set(seeds)) != len(seeds):
+            raise UsageError(f"a pack's seeds must differ, got {seeds}")
+        self.seeds, self.cfg = list(seeds), cfg
+        contexts = [context() for _ in seeds]
+        self.learner = SACLearner(spec.obs_dim + contexts[0].dim, spec.act_dim, cfg, seeds=len(seeds),
+                                  generators=[torch.Generator().manual_seed(s) for s in seeds])
+        self.agents: list[SACAgent] = []
+        for seed, ctx in zip(self.seeds, contexts, strict=True):
+            self.agents.append(SACAgent(spec, cfg, seed, ctx, pack=self))
+
+    def update(self) -> None:
+        """Every seed's gradient steps after its latest transition (the seeds step in lockstep,
+        so they are due together)."""
+        due = [a.due() for a in self.agents]
+        if not any(due):
+            return
+        if not all(due):
+            raise RuntimeError("a pack's seeds fell out of step")
+        B = self.cfg.batch_size
+        for _ in range(self.cfg.updates_per_step):
+            parts = [a.buffer.sample(B) for a in self.agents]
+            batch = Batch(*(torch.stack([getattr(p, f) for p in parts])
+                            for f in ("obs_BO", "act_BA", "rew_B", "next_obs_BO", "terminated_B")))
+            stats = self.learner.update(batch)
+            for a, row in zip(self.agents, stats, strict=True):
+                a._stats = row
+                a.updates += 1
 

@@ -10,6 +10,7 @@ mid-episode state, so a resumed run continues *exactly* as an uninterrupted one 
 
 from __future__ import annotations
 
+import copy
 import os
 import shutil
 import statistics
@@ -23,7 +24,7 @@ from typing import Any
 import gymnasium as gym
 import torch
 
-from nsrl.agents import Agent, AgentBuild, SpaceSpec, make_agent
+from nsrl.agents import PACKS, Agent, AgentBuild, SpaceSpec, make_agent, make_pack
 from nsrl.envs.registration import make_env
 from nsrl.errors import UsageError
 from nsrl.experiments import provenance
@@ -141,7 +142,8 @@ class Run:
     """A training run in folder ``out``; :meth:`train` runs it to ``cfg.train.steps``."""
 
     def __init__(
-        self, cfg: RunConfig, out: Path, make: EnvFactory | None = None, resuming: bool = False
+        self, cfg: RunConfig, out: Path, make: EnvFactory | None = None, resuming: bool = False,
+        agent: Agent | None = None,
     ) -> None:
         validate(cfg)
         single = isinstance(make, SingleEnv)
@@ -155,7 +157,7 @@ class Run:
         # instance is no factory of fresh envs (agents that need one, e.g. to fit a TDE, refuse).
         build = AgentBuild.of(cfg.agent, self.spec, cfg, cfg.train.seed, None if single else self.make,
                               out if resuming else None)
-        self.agent: Agent = make_agent(cfg.agent, build)
+        self.agent: Agent = agent if agent is not None else make_agent(cfg.agent, build)  # a pack's seed
         self.eval_env: gym.Env | None = None
         self.loop = Loop(
             next_checkpoint=cfg.train.checkpoint_every, next_eval=cfg.train.eval_every or -1
@@ -167,59 +169,8 @@ class Run:
 
     # -- the loop ------------------------------------------------------------------------------
     def train(self, resume_state: dict[str, Any] | None = None) -> Path:
-        cfg, loop = self.cfg, self.loop
-        configure_torch(cfg)
-        ckpt_dir = self.out / "checkpoints"
-        roll = Rollout(self.agent, self.env, explore=True, learn=True)
-        if resume_state is None:
-            roll.reset(seed=cfg.train.seed)
-            metrics = MetricsCSV(self.out / "metrics.csv")
-        else:
-            self._restore(resume_state)
-            roll.reset()
-            metrics = MetricsCSV(self.out / "metrics.csv", keep_rows=resume_state["csv_rows"])
-        tb = TensorBoard(self.out / "tb", purge_step=loop.step if resume_state else None)
-        t_start = time.perf_counter() - loop.wall
-        with Display().task("train", cfg.train.steps, completed=loop.step) as bar:
-            last_return = "-"
-
-            def show() -> None:
-                bar.update(loop.step, lambda t: f"{t.rate:.0f} steps/s, last return {last_return}")
-
-            try:
-                while loop.step < cfg.train.steps:
-                    done = roll.step().done
-                    loop.step += 1
-                    if loop.step % cfg.train.log_every == 0:
-                        show()
-                        tb.scalars(self.agent.stats(), loop.step)
-                        tb.scalars({"perf/steps_per_s": bar.rate}, loop.step)
-                    if not done:
-                        continue
-                    ep_return, ep_len = roll.episode_return, roll.episode_length
-                    loop.wall = time.perf_counter() - t_start
-                    metrics.write(loop.step, loop.episode, ep_return, ep_len, "train", loop.wall)
-                    tb.scalars({"episode/return": ep_return, "episode/length": ep_len}, loop.step)
-                    last_return = f"{ep_return:.1f}"
-                    loop.episode += 1
-                    if 0 < loop.next_eval <= loop.step:
-                        self._evaluate_into(metrics, tb, t_start)
-                        loop.next_eval = (loop.step // cfg.train.eval_every + 1) * cfg.train.eval_every
-                    if loop.step >= loop.next_checkpoint and loop.step < cfg.train.steps:
-                        loop.next_checkpoint = (
-                            loop.step // cfg.train.checkpoint_every + 1
-                        ) * cfg.train.checkpoint_every
-                        self._checkpoint(ckpt_dir, metrics.rows, finished=False)
-                    if loop.step >= cfg.train.steps:
-                        break  # no reset: the final checkpoint then also falls on an episode end
-                    roll.reset()
-                loop.wall = time.perf_counter() - t_start
-                self._checkpoint(ckpt_dir, metrics.rows, finished=True)
-            finally:
-                if loop.step % cfg.train.log_every:
-                    show()  # the last, partial interval
-                metrics.close()
-                tb.close()
+        """Train to ``cfg.train.steps`` (from ``resume_state``, a checkpoint, if given)."""
+        train_together([self], [resume_state])
         return self.out
 
     def _evaluate_into(self, metrics: MetricsCSV, tb: TensorBoard, t_start: float) -> None:
@@ -262,6 +213,107 @@ class Run:
         torch.set_rng_state(state["torch_rng"])
 
 
+class SeedLoop:
+    """One run's part of the training loop: its rollout, its rows and logs, its evaluations and
+    checkpoints. :func:`train_together` drives one per run (a single run, or each seed of a pack)."""
+
+    def __init__(self, run: Run, resume_state: dict[str, Any] | None, display: Display, name: str) -> None:
+        self.run, self.cfg, self.loop = run, run.cfg, run.loop
+        self.ckpt_dir = run.out / "checkpoints"
+        self.roll = Rollout(run.agent, run.env, explore=True, learn=True)
+        if resume_state is None:
+            self.roll.reset(seed=self.cfg.train.seed)
+            self.metrics = MetricsCSV(run.out / "metrics.csv")
+        else:
+            run._restore(resume_state)
+            self.roll.reset()
+            self.metrics = MetricsCSV(run.out / "metrics.csv", keep_rows=resume_state["csv_rows"])
+        self.tb = TensorBoard(run.out / "tb", purge_step=self.loop.step if resume_state else None)
+        self.t_start = time.perf_counter() - self.loop.wall
+        self._task = display.task(name, self.cfg.train.steps, completed=self.loop.step)
+        self.bar = self._task.__enter__()
+        self.last_return = "-"
+        self.over = False
+
+    @property
+    def running(self) -> bool:
+        return not self.over and self.loop.step < self.cfg.train.steps
+
+    def show(self) -> None:
+        self.bar.update(self.loop.step, lambda t: f"{t.rate:.0f} steps/s, last return {self.last_return}")
+
+    def env_step(self) -> bool:
+        """Act and step the env (and, alone, learn); whether the episode ended."""
+        return self.roll.step().done
+
+    def after_step(self, done: bool) -> None:
+        """The step's bookkeeping, once the agent has learnt from it: logs, and at an episode's end
+        its row, a due evaluation and checkpoint, the next episode."""
+        cfg, loop, run = self.cfg, self.loop, self.run
+        loop.step += 1
+        if loop.step % cfg.train.log_every == 0:
+            self.show()
+            self.tb.scalars(run.agent.stats(), loop.step)
+            self.tb.scalars({"perf/steps_per_s": self.bar.rate}, loop.step)
+        if not done:
+            return
+        ep_return, ep_len = self.roll.episode_return, self.roll.episode_length
+        loop.wall = time.perf_counter() - self.t_start
+        self.metrics.write(loop.step, loop.episode, ep_return, ep_len, "train", loop.wall)
+        self.tb.scalars({"episode/return": ep_return, "episode/length": ep_len}, loop.step)
+        self.last_return = f"{ep_return:.1f}"
+        loop.episode += 1
+        if 0 < loop.next_eval <= loop.step:
+            run._evaluate_into(self.metrics, self.tb, self.t_start)
+            loop.next_eval = (loop.step // cfg.train.eval_every + 1) * cfg.train.eval_every
+        if loop.step >= loop.next_checkpoint and loop.step < cfg.train.steps:
+            loop.next_checkpoint = (loop.step // cfg.train.checkpoint_every + 1) * cfg.train.checkpoint_every
+            run._checkpoint(self.ckpt_dir, self.metrics.rows, finished=False)
+        if loop.step >= cfg.train.steps:
+            self.over = True  # no reset: the final checkpoint then also falls on an episode end
+            return
+        self.roll.reset()
+
+    def finish(self) -> None:
+        self.loop.wall = time.perf_counter() - self.t_start
+        self.run._checkpoint(self.ckpt_dir, self.metrics.rows, finished=True)
+
+    def close(self) -> None:
+        if self.loop.step % self.cfg.train.log_every:
+            self.show()  # the last, partial interval
+        self.metrics.close()
+        self.tb.close()
+        self._task.__exit__(None, None, None)
+
+
+def train_together(runs: list[Run], resume_states: list[dict[str, Any] | None],
+                   pack_update: Callable[[], None] | None = None) -> None:
+    """Train ``runs`` step by step side by side: each run's env steps, then ``pack_update`` (the
+    gradient steps of a pack whose seeds are the runs' agents; ``None``: each agent learns in its
+    own step), then each run's bookkeeping. One run is the case of one."""
+    configure_torch(runs[0].cfg)
+    display = Display()
+    loops: list[SeedLoop] = []
+    try:
+        for run, state in zip(runs, resume_states, strict=True):
+            name = "train" if len(runs) == 1 else f"train seed {run.cfg.train.seed}"
+            loops.append(SeedLoop(run, state, display, name))
+        while True:
+            live = [sl for sl in loops if sl.running]
+            if not live:
+                break
+            dones = [sl.env_step() for sl in live]
+            if pack_update is not None:
+                pack_update()
+            for sl, done in zip(live, dones, strict=True):
+                sl.after_step(done)
+        for sl in loops:
+            sl.finish()
+    finally:
+        for sl in loops:
+            sl.close()
+
+
 # -- entry points used by the CLI and the Python API ----------------------------------------------
 def check_trainable(cfg: RunConfig, make: EnvFactory | None) -> None:
     """What training needs beyond a valid config: numerics this CPU really runs, a second env to
@@ -279,27 +331,89 @@ def check_trainable(cfg: RunConfig, make: EnvFactory | None) -> None:
 
 def start(cfg: RunConfig, out: Path, force: bool = False, make: EnvFactory | None = None) -> Path:
     """Start a new run in ``out``. Validates everything before writing anything."""
+    check_folder(out, force)
+    validate(cfg)
+    check_trainable(cfg, make)
+    run = Run(cfg, out, make)
+    if holds_run(out):
+        clear_run(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.toml").write_text(dump_config(cfg))
+    provenance.record(out, "start", run.numerics())
+    run.agent.save_artifacts(out)
+    return run.train()
+
+
+def seed_folder(out: Path, seed: int) -> Path:
+    """Where a pack trained into ``out`` keeps seed ``seed``'s run."""
+    return out / f"seed-{seed}"
+
+
+def check_folder(out: Path, force: bool) -> None:
+    """A folder a new run may be written into; one-line errors otherwise (nothing written)."""
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file, not a folder")
     if holds_run(out) and not force:
         raise UsageError(f"{out} already holds a run; use --force to overwrite or --resume to go on")
     if out.is_dir() and not holds_run(out) and any(out.iterdir()):
         raise UsageError(f"{out} holds other files but no run; give a new or empty folder")
-    validate(cfg)
-    check_trainable(cfg, make)
-    run = Run(cfg, out, make)
+
+
+def clear_run(out: Path) -> None:
+    """Remove a run's files from ``out`` (``--force``), keep anything else."""
+    for name in (*RUN_FILES, "tb"):
+        p = out / name
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+
+
+def start_pack(cfg: RunConfig, seeds: list[int], out: Path, force: bool = False,
+               make: EnvFactory | None = None) -> list[Path]:
+    """Train one run per seed of ``seeds`` (the runs differ only in ``train.seed``) in this process,
+    as one pack: seed ``s`` in ``out/seed-s``, each folder what ``start`` with that seed writes.
+    Validates everything before writing anything."""
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise UsageError(f"--seeds needs distinct seeds, got {seeds}")
+    if cfg.agent not in PACKS:
+        raise UsageError(f"agent {cfg.agent!r} does not train in packs yet ({', '.join(PACKS)} do); train"
+                         " its seeds one run each (nsrl sweep does)")
+    for seed in seeds:
+        check_seed(seed, "--seeds")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} is a file, not a folder")
     if holds_run(out):
-        for name in (*RUN_FILES, "tb"):
-            p = out / name
-            if p.is_dir():
-                shutil.rmtree(p)
-            elif p.exists():
-                p.unlink()
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.toml").write_text(dump_config(cfg))
-    provenance.record(out, "start", run.numerics())
-    run.agent.save_artifacts(out)
-    return run.train()
+        raise UsageError(f"{out} holds a single run; a pack writes a folder per seed into a folder"
+                         " of its own")
+    folders = [seed_folder(out, s) for s in seeds]
+    for folder in folders:
+        check_folder(folder, force)
+    configs = []
+    for seed in seeds:
+        c = copy.deepcopy(cfg)
+        c.train.seed = seed
+        validate(c)
+        configs.append(c)
+    check_trainable(cfg, make)
+    if isinstance(make, SingleEnv):
+        raise UsageError("a pack needs an env per seed: pass a callable that makes the env, not an"
+                         " env instance")
+    factory = make or env_factory(cfg)
+    probe = factory()
+    spec = SpaceSpec.from_env(probe)
+    probe.close()
+    pack = make_pack(cfg.agent, AgentBuild.of(cfg.agent, spec, cfg, seeds[0], factory), seeds)
+    runs = [Run(c, f, factory, agent=a) for c, f, a in zip(configs, folders, pack.agents, strict=True)]
+    for run in runs:
+        if holds_run(run.out):
+            clear_run(run.out)
+        run.out.mkdir(parents=True, exist_ok=True)
+        (run.out / "config.toml").write_text(dump_config(run.cfg))
+        provenance.record(run.out, "start", {**run.numerics(), "pack": seeds})
+        run.agent.save_artifacts(run.out)
+    train_together(runs, [None] * len(runs), pack.update)
+    return folders
 
 
 def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) -> Path:
