@@ -111,3 +111,64 @@ def test_a_seeds_state_in_a_pack_is_its_state_alone_and_a_pack_can_be_put_togeth
             assert torch.equal(stats[k], alone[s].update(stacked([s], step))[0])
     for k, s in enumerate(order):
         assert same(again.seed_state(k), alone[s].state_dict())
+
+
+# -- nsrl train --seeds: a pack's folders are single runs' ------------------------------------------
+from conftest import FAST, PENDULUM, nsrl  # noqa: E402
+
+from nsrl.experiments.checkpoint import list_checkpoints  # noqa: E402
+
+ARGS = [*PENDULUM, "--steps", 600, "--checkpoint-every", 200, "--eval-every", 400, "--eval-episodes", 1,
+        "--dynamics", "high", *FAST]
+
+
+def rows(run):
+    return [line.rsplit(",", 1)[0] for line in (run / "metrics.csv").read_text().splitlines()]  # no wall time
+
+
+@pytest.mark.parametrize("agent", ["sac", "oracle"])
+def test_each_seed_of_a_pack_writes_what_its_single_run_writes(tmp_path, agent):
+    p = nsrl("train", *ARGS, "--agent", agent, "--seeds", "5-6,9", "--out", tmp_path / "pack")
+    assert "run folders:" in p.stdout
+    for seed in (5, 9):
+        nsrl("train", *ARGS, "--agent", agent, "--seed", seed, "--out", tmp_path / f"alone-{seed}")
+        packed, alone = tmp_path / "pack" / f"seed-{seed}", tmp_path / f"alone-{seed}"
+        assert rows(packed) == rows(alone) and len(rows(packed)) == 5  # 3 episodes, 2 evaluations
+        assert (packed / "config.toml").read_text() == (alone / "config.toml").read_text()
+        assert [c.name for c in list_checkpoints(packed / "checkpoints")] == \
+            [c.name for c in list_checkpoints(alone / "checkpoints")]
+    assert rows(tmp_path / "pack" / "seed-5") != rows(tmp_path / "pack" / "seed-6")
+    record = (tmp_path / "pack" / "seed-6" / "provenance.jsonl").read_text()
+    assert '"pack": [5, 6, 9]' in record
+    assert nsrl("eval", tmp_path / "pack" / "seed-6", "--episodes", 1).returncode == 0
+
+
+def test_an_interrupted_pack_resumes_every_seed_exactly(tmp_path):
+    out = tmp_path / "pack"
+    nsrl("train", *ARGS, "--agent", "sac", "--seeds", "1,2", "--out", out)
+    before = {s: rows(out / f"seed-{s}") for s in (1, 2)}
+    for s in (1, 2):  # as if killed after the checkpoint at 400 (two are kept): rows to cut
+        for ckpt in list_checkpoints(out / f"seed-{s}" / "checkpoints")[1:]:
+            ckpt.unlink()
+    p = nsrl("train", "--resume", out)
+    assert "resuming the pack" in p.stderr and "at step 400 of 600" in p.stderr
+    assert {s: rows(out / f"seed-{s}") for s in (1, 2)} == before
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--seeds", "3-1"], "bad --seeds '3-1'"),
+    (["--seeds", "1,1"], "names a seed twice"),
+    (["--seeds", "1-2", "--seed", "3"], "give --seed or --seeds, not both"),
+    (["--seeds", "1-2", "--agent", "lilac"], "agent 'lilac' does not train in packs yet"),
+    (["--seeds", "1-2", "--steps", "0"], "--steps must be positive"),
+])
+def test_a_bad_pack_is_one_line_and_writes_nothing(tmp_path, args, message):
+    p = nsrl("train", *PENDULUM, "--agent", "sac", "--out", tmp_path / "p", *args, check=False)
+    assert p.returncode == 2 and message in p.stderr and len(p.stderr.splitlines()) == 1
+    assert not (tmp_path / "p").exists()
+
+
+def test_a_pack_is_not_written_into_a_single_runs_folder(tmp_path):
+    nsrl("train", *ARGS, "--agent", "sac", "--steps", 200, "--out", tmp_path / "run")
+    p = nsrl("train", *ARGS, "--agent", "sac", "--seeds", "1-2", "--out", tmp_path / "run", check=False)
+    assert p.returncode == 2 and "holds a single run" in p.stderr

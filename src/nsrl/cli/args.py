@@ -27,3 +27,20 @@ def key_value(text: str, flag: str) -> tuple[str, Any]:
 def key_values(items: list[str] | None, flag: str) -> dict[str, Any]:
     """Every ``KEY=VALUE`` of a repeatable flag, as a dict (later keys win)."""
     return dict(key_value(text, flag) for text in items or [])
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``--seeds``: ``100-109``, ``1,4,7`` or both (``0-2,9``) -> distinct seeds in the order given."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, sep, hi = part.strip().partition("-")
+            first, last = int(lo), int(hi) if sep else int(lo)
+            if last < first:
+                raise ValueError
+            seeds += range(first, last + 1)
+    except ValueError:
+        raise UsageError(f"bad --seeds {text!r}: expected a range or a list, e.g. 100-109 or 1,4,7") from None
+    if len(set(seeds)) != len(seeds):
+        raise UsageError(f"--seeds {text!r} names a seed twice")
+    return seeds

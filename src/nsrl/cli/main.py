@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from nsrl.cli.args import key_value
+from nsrl.cli.args import key_value, parse_seeds
 from nsrl.errors import OneLineParser, UsageError
 
 
@@ -37,6 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--agent", help=" | ".join(AGENTS))
     t.add_argument("--steps", type=int, help="env steps of training (with --resume: a new, higher target)")
     t.add_argument("--seed", type=int)
+    t.add_argument("--seeds", metavar="100-109|1,4,7",
+                   help="train one run per seed in this process, as one pack (agents sac, oracle); --out"
+                        " then holds a folder per seed, seed-N")
     t.add_argument("--out", type=Path, help="run folder to create")
     t.add_argument("--dynamics", help="task dynamics: low|high or a change probability")
     t.add_argument("--uncertainty", help="task uncertainty: low|mid|high or an autocorrelation")
@@ -169,10 +172,22 @@ def cmd_train(a: argparse.Namespace) -> int:
     from nsrl.experiments import runner
 
     if a.resume is not None:
-        given = [f for f in ("env", "agent", "seed", "out", "config", "tde") if getattr(a, f)]
+        given = [f for f in ("env", "agent", "seed", "seeds", "out", "config", "tde") if getattr(a, f)]
         if given:
             raise UsageError(f"--resume takes the run's own config; drop --{given[0]}")
         out = runner.resume(a.resume, steps=a.steps)
+    elif a.seeds is not None:
+        if a.seed is not None:
+            raise UsageError("give --seed or --seeds, not both")
+        if a.out is None:
+            raise UsageError("train --seeds needs --out DIR (a folder per seed goes into it)")
+        seeds = parse_seeds(a.seeds)
+        cfg = _train_config(a)
+        if a.tde is not None:
+            raise UsageError("--tde is for the TDE agents, which do not train in packs yet")
+        folders = runner.start_pack(cfg, seeds, a.out, force=a.force)
+        print(f"run folders: {', '.join(map(str, folders))}")
+        return 0
     else:
         if a.out is None:
             raise UsageError("train needs --out DIR (or --resume DIR)")

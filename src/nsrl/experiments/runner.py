@@ -349,6 +349,14 @@ def seed_folder(out: Path, seed: int) -> Path:
     return out / f"seed-{seed}"
 
 
+def pack_folders(out: Path) -> list[Path]:
+    """The seeds' run folders of a pack trained into ``out`` (none if ``out`` is no pack's)."""
+    if not out.is_dir() or (out / "config.toml").exists():
+        return []
+    return sorted((p for p in out.glob("seed-*") if (p / "config.toml").is_file()),
+                  key=lambda p: int(p.name[5:]) if p.name[5:].isdigit() else -1)
+
+
 def check_folder(out: Path, force: bool) -> None:
     """A folder a new run may be written into; one-line errors otherwise (nothing written)."""
     if out.exists() and not out.is_dir():
@@ -422,6 +430,13 @@ def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) 
     ``steps`` raises the run's step target, so a finished run can be extended; the extension
     starts with a fresh episode (the final checkpoint may fall mid-episode).
     """
+    seeds = pack_folders(out)
+    if seeds:  # a pack's folder: each seed goes on from its own latest checkpoint
+        say(f"resuming the pack in {out}: {len(seeds)} seeds, one after another (a pack is not yet put"
+            " together again from checkpoints its seeds took at different steps)")
+        for folder in seeds:
+            resume(folder, make, steps)
+        return out
     cfg = load_run_config(out)
     if steps is not None:
         if steps < cfg.train.steps:
