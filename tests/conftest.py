@@ -60,7 +60,20 @@ def sweep_in_process(monkeypatch):
         p = nsrl(*local.train_argv(run), check=False)
         return p.returncode, local.last_line(p.stderr)
 
+    def train_pack_once(runs):
+        from nsrl.errors import UsageError
+        from nsrl.experiments.sweep import pack_worker
+
+        err = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(err):
+                code = pack_worker.main([str(a) for r in runs for a in (r.config_file, r.out)])
+        except UsageError as e:
+            code, err = 2, io.StringIO(f"nsrl: error: {e}")
+        return code, local.last_line(err.getvalue())
+
     monkeypatch.setattr(local, "train_once", train_once)
+    monkeypatch.setattr(local, "train_pack_once", train_pack_once)
 
 
 def nsrl_process(*args, check=True, **kw) -> subprocess.CompletedProcess:

@@ -172,3 +172,12 @@ def test_a_pack_is_not_written_into_a_single_runs_folder(tmp_path):
     nsrl("train", *ARGS, "--agent", "sac", "--steps", 200, "--out", tmp_path / "run")
     p = nsrl("train", *ARGS, "--agent", "sac", "--seeds", "1-2", "--out", tmp_path / "run", check=False)
     assert p.returncode == 2 and "holds a single run" in p.stderr
+
+
+def test_the_python_api_trains_a_pack(tmp_path):
+    import nsrl as api
+
+    out = api.train("Pendulum-v1", agent="oracle", steps=400, seeds=[3, 4], out=tmp_path / "p",
+                    env={"hidden": ["m=0.5:2.0"]}, train={"checkpoint_every": 200, "threads": 1},
+                    sac={"hidden_sizes": [16], "batch_size": 16, "learning_starts": 50})
+    assert out == tmp_path / "p" and len(rows(out / "seed-3")) == 3 and len(rows(out / "seed-4")) == 3

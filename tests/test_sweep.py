@@ -176,3 +176,23 @@ def test_a_run_made_before_a_setting_existed_is_kept_with_the_value_it_was_made_
     (run.out / "config.toml").write_text(old.replace("[sac]\n", '[sac]\nupdate = "autograd"\n'))
     with pytest.raises(UsageError, match="holds a run with other settings"):
         check_unchanged(run)  # written after the key existed: the values must agree
+
+
+def test_runs_that_differ_only_in_their_seed_train_as_packs_and_write_what_single_runs_write(
+        tmp_path, sweep_in_process):
+    path = sweep_file(tmp_path, 'agent = ["sac", "lilac"]\n"train.seed" = [0, 1, 2]')
+    p = nsrl("sweep", path, "--out", tmp_path / "packed", "--workers", "1", "--pack", "2")
+    assert "seeds in packs of up to 2" in p.stdout and "6/6 runs, 0 running, 0 failed" in p.stdout
+    runs = expand(path, tmp_path / "packed")
+    packed = {r.name: (r.out / "provenance.jsonl").read_text() for r in runs}
+    assert '"pack": [0, 1]' in packed["agent-sac_seed-1"] and '"pack"' not in packed["agent-sac_seed-2"]
+    assert '"pack"' not in packed["agent-lilac_seed-0"]  # lilac does not pack: one run each
+    nsrl("sweep", path, "--out", tmp_path / "single", "--workers", "1")
+    for r in runs:
+        if r.values["agent"] == "sac":
+            alone = tmp_path / "single" / r.name
+            assert (r.out / "metrics.csv").read_text().count("\n") == 3
+            assert [ln.rsplit(",", 1)[0] for ln in (r.out / "metrics.csv").read_text().splitlines()] == \
+                [ln.rsplit(",", 1)[0] for ln in (alone / "metrics.csv").read_text().splitlines()]
+    p = nsrl("sweep", path, "--out", tmp_path / "x", "--pack", "0", check=False)
+    assert p.returncode == 2 and "--pack must be at least 1" in p.stderr

@@ -36,11 +36,13 @@ def train(
     seed: int = 0,
     out: str | Path = "runs/run",
     *,
+    seeds: list[int] | None = None,
     force: bool = False,
     config: RunConfig | None = None,
     **overrides: Any,
 ) -> Path:
-    """Train one run and return its folder.
+    """Train one run and return its folder (with ``seeds``: one run per seed, as one pack, in
+    ``out/seed-N``; returns ``out``).
 
     ``env`` is an env id (nsrl or gymnasium), a ``gymnasium.Env`` instance or a callable that makes
     one (e.g. an env from another non-stationary toolkit). An instance is the one env the run
@@ -62,6 +64,9 @@ def train(
         data[section].update(values)
     cfg = from_dict(RunConfig, data)
     make = _factory(env, cfg)
+    if seeds is not None:
+        runner.start_pack(cfg, list(seeds), Path(out), force=force, make=make)
+        return Path(out)
     return runner.start(cfg, Path(out), force=force, make=make)
 
 

@@ -86,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--backend", default="local", help="local (a process pool) or ray (Ray tasks)")
     sw.add_argument("--workers", type=int, help="runs at a time (default: one per core)")
     sw.add_argument("--address", help="a Ray cluster's address (--backend ray)")
+    sw.add_argument("--pack", type=int, default=1, metavar="K",
+                    help="train new runs that differ only in their seed K to a process, as one pack"
+                         " (sac, oracle; default 1: docs/performance.md#packs)")
 
     ag = sub.add_parser("aggregate", help="scores per group of runs with 95%% intervals; a tidy CSV")
     ag.add_argument("dir", type=Path,
@@ -103,6 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--backend", default="local", help="local (a process pool) or ray (Ray tasks)")
     rp.add_argument("--workers", type=int, help="runs at a time (default: one per core)")
     rp.add_argument("--address", help="a Ray cluster's address (--backend ray)")
+    rp.add_argument("--pack", type=int, default=1, metavar="K", help="as nsrl sweep --pack")
     rp.add_argument("--configs", type=Path, help="a folder of sweep files in place of configs/paper")
     rp.add_argument("--dry-run", action="store_true", help="say what would run, run and write nothing")
 
@@ -243,7 +247,7 @@ def cmd_sweep(a: argparse.Namespace) -> int:
     from nsrl.experiments.sweep import sweep
 
     result = sweep(a.file, a.out, backend=a.backend, workers=a.workers, address=a.address,
-                   echo=_echo(), live=sys.stdout.isatty())
+                   echo=_echo(), live=sys.stdout.isatty(), pack=a.pack)
     return 1 if result["failed"] else 0
 
 
@@ -277,6 +281,7 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
     if a.out is None:
         raise UsageError("reproduce needs --out DIR (or --dry-run)")
     result = reproduce(a.figures, a.budget, a.out, backend=a.backend, workers=a.workers, address=a.address,
+                       pack=a.pack,
                        config_dir=a.configs or CONFIG_DIR, echo=_echo(),
                        live=sys.stdout.isatty(), command=shlex.join(portable_argv(["nsrl", *a.argv])))
     return 1 if result["failed"] else 0

@@ -378,10 +378,10 @@ def clear_run(out: Path) -> None:
 
 
 def start_pack(cfg: RunConfig, seeds: list[int], out: Path, force: bool = False,
-               make: EnvFactory | None = None) -> list[Path]:
+               make: EnvFactory | None = None, folders: list[Path] | None = None) -> list[Path]:
     """Train one run per seed of ``seeds`` (the runs differ only in ``train.seed``) in this process,
-    as one pack: seed ``s`` in ``out/seed-s``, each folder what ``start`` with that seed writes.
-    Validates everything before writing anything."""
+    as one pack: seed ``s`` in ``out/seed-s`` (or in ``folders[k]``: a sweep names its own), each
+    folder what ``start`` with that seed writes. Validates everything before writing anything."""
     if not seeds or len(set(seeds)) != len(seeds):
         raise UsageError(f"--seeds needs distinct seeds, got {seeds}")
     if cfg.agent not in PACKS:
@@ -391,10 +391,13 @@ def start_pack(cfg: RunConfig, seeds: list[int], out: Path, force: bool = False,
         check_seed(seed, "--seeds")
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file, not a folder")
-    if holds_run(out):
-        raise UsageError(f"{out} holds a single run; a pack writes a folder per seed into a folder"
-                         " of its own")
-    folders = [seed_folder(out, s) for s in seeds]
+    if folders is None:
+        if holds_run(out):
+            raise UsageError(f"{out} holds a single run; a pack writes a folder per seed into a folder"
+                             " of its own")
+        folders = [seed_folder(out, s) for s in seeds]
+    elif len(folders) != len(seeds):
+        raise ValueError("a folder per seed")
     for folder in folders:
         check_folder(folder, force)
     configs = []

@@ -53,11 +53,12 @@ __all__ = ["BUDGETS", "CONFIG_DIR", "FIGURES", "Claim", "Contrast", "Figure", "R
 
 def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", workers: int | None = None,
               address: str | None = None, config_dir: Path = CONFIG_DIR, echo: Any = print,
-              live: bool = False, command: str | None = None) -> dict[str, Any]:
+              live: bool = False, command: str | None = None, pack: int = 1) -> dict[str, Any]:
     """Train (or go on with) every run the figures need, then write each figure's PNG, CSV and MD
-    (each as soon as all its runs have ended). ``command``: how it was called, for the pages."""
+    (each as soon as all its runs have ended). ``command``: how it was called, for the pages;
+    ``pack``: seeds of a run trained up to that many to a process (``nsrl sweep --pack``)."""
     figs = parse_figures(names)
-    check_backend(backend, workers, address)
+    check_backend(backend, workers, address, pack)
     layout = plan(figs, budget, out, config_dir)
     check_budget(out, budget, config_dir)
     unique: dict[Path, SweepRun] = {}
@@ -92,6 +93,6 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
                 echo(f"reproduce: wrote {written[fig]['md']}")
 
     write_ready()
-    ran = execute(list(unique.values()), backend, workers, address, echo, live, after=write_ready)
+    ran = execute(list(unique.values()), backend, workers, address, echo, live, after=write_ready, pack=pack)
     broken = sum("error" in w for w in written.values())
     return {"figures": written, "failed": ran["failed"] + broken, "runs": ran["runs"]}

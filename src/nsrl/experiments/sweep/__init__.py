@@ -40,7 +40,11 @@ __all__ = ["SWEEP_FILE", "Progress", "SweepRun", "check_backend", "check_unchang
            "expand", "prepare", "read_sweep", "record", "run_name", "status", "sweep", "train_once"]
 
 
-def check_backend(backend: str, workers: int | None, address: str | None) -> None:
+def check_backend(backend: str, workers: int | None, address: str | None, pack: int = 1) -> None:
+    if pack < 1:
+        raise UsageError(f"--pack must be at least 1, got {pack}")
+    if pack > 1 and backend != "local":
+        raise UsageError("--pack is for --backend local (Ray runs each run as a task of its own)")
     if backend not in ("local", "ray"):
         raise UsageError(f"--backend must be local or ray, got {backend!r}")
     if address is not None and backend != "ray":
@@ -52,27 +56,29 @@ def check_backend(backend: str, workers: int | None, address: str | None) -> Non
 
 
 def sweep(path: Path, out: Path, backend: str = "local", workers: int | None = None,
-          address: str | None = None, echo: Any = print, live: bool = False) -> dict[str, Any]:
+          address: str | None = None, echo: Any = print, live: bool = False, pack: int = 1) -> dict[str, Any]:
     """Run (or go on with) the sweep in ``path`` under ``out``; returns what happened to each run."""
-    check_backend(backend, workers, address)
+    check_backend(backend, workers, address, pack)
     runs = prepare(path, out)
-    return execute(runs, backend, workers, address, echo, live) | {"out": str(out)}
+    return execute(runs, backend, workers, address, echo, live, pack=pack) | {"out": str(out)}
 
 
 def execute(runs: list[SweepRun], backend: str = "local", workers: int | None = None,
             address: str | None = None, echo: Any = print, live: bool = False,
-            after: Callable[[SweepRun], None] | None = None) -> dict[str, Any]:
+            after: Callable[[SweepRun], None] | None = None, pack: int = 1) -> dict[str, Any]:
     """Train every run of ``runs`` not yet done (they are prepared and recorded); ``live``: a rich
     progress display (on a terminal) instead of a line per finished run; ``after(run)`` is called
-    (in this thread) as each run ends, done or failed."""
+    (in this thread) as each run ends, done or failed; ``pack``: new runs that differ only in their
+    seed train up to that many to a process (agents that pack)."""
     todo = [r for r in runs if status(r) != "done"]
     results: dict[str, str] = {r.label: "done" for r in runs if r not in todo}
     with Progress(len(runs), len(runs) - len(todo), len(todo), echo, live) as progress:
         if backend == "local":
             k = workers or cores()
+            packed = f", seeds in packs of up to {pack}" if pack > 1 else ""
             progress.line(f"sweep: {len(runs)} runs, {progress.done} already done, {len(todo)} to run,"
-                          f" {k} at a time")
-            results.update(run_local(todo, k, progress, after))
+                          f" {k} at a time{packed}")
+            results.update(run_local(todo, k, progress, after, pack))
         elif todo:  # nothing to run: no Ray instance to start
             results.update(run_on_ray(import_ray(), todo, workers, address, progress, after))
     return {"runs": results, "failed": progress.failed}

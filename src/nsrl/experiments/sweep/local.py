@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import os
 import subprocess
 import sys
@@ -44,32 +45,69 @@ def train_once(run: SweepRun) -> tuple[int, str]:
     return proc.returncode, last_line(proc.stderr)
 
 
+def train_pack_once(runs: list[SweepRun]) -> tuple[int, str]:
+    """One process training the new ``runs`` (they differ only in their seed) as one pack."""
+    args = [str(a) for r in runs for a in (r.config_file, r.out)]
+    env = {**os.environ, "OMP_NUM_THREADS": str(runs[0].config.train.threads or 1)}
+    cmd = [sys.executable, "-m", "nsrl.experiments.sweep.pack_worker", *args]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env,
+                          preexec_fn=die_with_parent if sys.platform == "linux" else None)
+    return proc.returncode, last_line(proc.stderr)
+
+
+def packs(todo: list[SweepRun], k: int) -> list[list[SweepRun]]:
+    """``todo`` as jobs: new runs of an agent that packs whose configs differ only in their seed go
+    in packs of up to ``k``; every other run (one to resume, an agent that does not pack) alone."""
+    from nsrl.agents import PACKS
+    from nsrl.experiments.config import dump_config
+
+    jobs: list[list[SweepRun]] = []
+    groups: dict[str, list[SweepRun]] = {}
+    for run in todo:
+        if k <= 1 or status(run) != "new" or run.config.agent not in PACKS:
+            jobs.append([run])
+            continue
+        cfg = copy.deepcopy(run.config)
+        cfg.train.seed = 0
+        groups.setdefault(dump_config(cfg), []).append(run)
+    for group in groups.values():
+        jobs += [group[i:i + k] for i in range(0, len(group), k)]
+    return jobs
+
+
 def cores() -> int:
     """The cores this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def attempt(run: SweepRun, progress: Progress) -> tuple[SweepRun, int, str]:
-    """The run, and once more if it fails (a crash or a kill resumes from its checkpoint)."""
-    progress.started(run.label)
+def attempt(job: list[SweepRun], progress: Progress) -> list[tuple[SweepRun, int, str]]:
+    """The job's runs (one, or a pack), and once more, alone, each run that failed (a crash or a
+    kill resumes from its checkpoint)."""
+    for run in job:
+        progress.started(run.label)
     try:
-        rc, err = train_once(run)
-        if rc != 0:
-            rc, err = train_once(run)
+        if len(job) == 1:
+            rc, err = train_once(job[0])
+            outcomes = [(job[0], rc, err)]
+        else:
+            rc, err = train_pack_once(job)
+            outcomes = [(run, 0 if status(run) == "done" else rc or 1, err) for run in job]
+        return [(run, *((rc, err) if rc == 0 else train_once(run))) for run, rc, err in outcomes]
     finally:
-        progress.stopped(run.label)
-    return run, rc, err
+        for run in job:
+            progress.stopped(run.label)
 
 
 def run_local(todo: list[SweepRun], workers: int, progress: Progress,
-              after: Callable[[SweepRun], None] | None = None) -> dict[str, str]:
-    """Every run of ``todo`` on a thread pool of ``workers`` processes at a time."""
+              after: Callable[[SweepRun], None] | None = None, pack: int = 1) -> dict[str, str]:
+    """Every run of ``todo`` on a thread pool of ``workers`` processes at a time; runs that differ
+    only in their seed train ``pack`` to a process (:func:`packs`)."""
     results: dict[str, str] = {}
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(attempt, r, progress) for r in todo]
+        futures = [pool.submit(attempt, job, progress) for job in packs(todo, pack)]
         for fut in as_completed(futures):
-            run, rc, err = fut.result()
-            results[run.label] = progress.finished(run.label, rc, err)
-            if after is not None:
-                after(run)
+            for run, rc, err in fut.result():
+                results[run.label] = progress.finished(run.label, rc, err)
+                if after is not None:
+                    after(run)
     return results
