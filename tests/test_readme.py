@@ -69,8 +69,9 @@ def test_the_quick_start_shell_block_runs(tmp_path, monkeypatch, sweep_in_proces
         p = nsrl(*small(argv[1:], tmp_path), check=False)
         assert p.returncode == 0, (argv, p.stderr[-2000:])
         ran.append(argv[1])
-    assert ran.count("train") == 4 and {"eval", "tde", "plot", "sweep", "aggregate", "reproduce"} <= set(ran)
+    assert ran.count("train") == 5 and {"eval", "tde", "plot", "sweep", "aggregate", "reproduce"} <= set(ran)
     assert (tmp_path / "curves.png").is_file() and (tmp_path / "runs" / "sweep").is_dir()
+    assert (tmp_path / "runs" / "nav-sac" / "seed-4" / "metrics.csv").is_file()  # the pack
 
 
 def test_the_quick_start_python_block_runs(tmp_path, monkeypatch):
