@@ -51,6 +51,8 @@ bench: $(STAMP) bench-setup
 	$(BIN)/python benchmarks/agent_cost.py --agents sac lilac slac lstm-sac
 	$(BIN)/python benchmarks/update_variants.py --compile
 	$(BIN)/python benchmarks/bf16_paths.py
+	$(BIN)/python benchmarks/pack_update.py
+	$(BIN)/python benchmarks/packs.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

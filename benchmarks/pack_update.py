@@ -41,7 +41,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--hidden", type=int, nargs="+", default=[256, 256])
     ap.add_argument("--batch", type=int, default=256)
-    ap.add_argument("--obs", type=int, default=10, help="observation size (Nav2D's is 10)")
+    ap.add_argument("--obs", type=int, default=10, help="observation size (Pendulum's is 3, Nav2D's 42)")
     ap.add_argument("--act", type=int, default=2)
     ap.add_argument("--packs", type=int, nargs="+", default=[1, 2, 5, 10])
     ap.add_argument("--threads", type=int, default=1)

@@ -1,6 +1,7 @@
 """Packs: K seeds' SAC learners stacked into one, each seed's numbers its own. A seed's weights
 and statistics are the same, bit for bit, in a pack of one and in a pack of several."""
 
+import gymnasium as gym
 import pytest
 import torch
 
@@ -181,3 +182,69 @@ def test_the_python_api_trains_a_pack(tmp_path):
                     env={"hidden": ["m=0.5:2.0"]}, train={"checkpoint_every": 200, "threads": 1},
                     sac={"hidden_sizes": [16], "batch_size": 16, "learning_starts": 50})
     assert out == tmp_path / "p" and len(rows(out / "seed-3")) == 3 and len(rows(out / "seed-4")) == 3
+
+
+class Faulty(gym.Wrapper):
+    """Pendulum that, for one reset seed, crashes (or gives a NaN reward) at a given step."""
+
+    def __init__(self, how: dict[int, tuple[str, int]]):
+        import nsrl as api
+
+        super().__init__(api.make_env("Pendulum-v1", hidden=["m=0.5:2.0"]))
+        self.how, self.mode, self.t = how, None, 0
+
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            self.mode = self.how.get(seed)
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action):
+        self.t += 1
+        obs, r, term, trunc, info = self.env.step(action)
+        if self.mode and self.t >= self.mode[1]:
+            if self.mode[0] == "crash":
+                raise RuntimeError("the simulator fell over")
+            r = float("nan")
+        return obs, r, term, trunc, info
+
+
+def test_a_failing_seed_ends_alone_and_the_others_go_on_exactly(tmp_path):
+    import nsrl as api
+    from nsrl.errors import RunsFailed
+
+    how = {2: ("crash", 150), 3: ("nan", 250)}
+    opts = dict(agent="sac", steps=400, env={"hidden": ["m=0.5:2.0"]},
+                train={"checkpoint_every": 200, "eval_every": 0, "threads": 1},
+                sac={"hidden_sizes": [16], "batch_size": 16, "learning_starts": 100})
+    with pytest.raises(RunsFailed) as e:
+        api.train(lambda: Faulty(how), seeds=[1, 2, 3, 4], out=tmp_path / "p", **opts)
+    text = str(e.value)
+    assert "seed-2 failed at step 149: RuntimeError: the simulator fell over" in text
+    assert "seed-3 failed at step" in text and "not finite" in text
+    for seed in (1, 4):
+        api.train(lambda: Faulty(how), seed=seed, out=tmp_path / f"alone-{seed}", **opts)
+        assert rows(tmp_path / "p" / f"seed-{seed}") == rows(tmp_path / f"alone-{seed}")
+    assert not list_checkpoints(tmp_path / "p" / "seed-2" / "checkpoints")  # it never reached 200
+
+
+def test_a_pack_too_big_for_the_free_memory_is_refused_before_it_is_built(tmp_path, monkeypatch):
+    from nsrl import hardware
+
+    monkeypatch.setattr(hardware, "available_memory", lambda: 8 * 2**20)  # 8 MiB free
+    p = nsrl("train", *ARGS, "--agent", "sac", "--seeds", "0-9", "--set", "sac.buffer_size=100000",
+             "--steps", 100000, "--out", tmp_path / "p", check=False)
+    assert p.returncode == 2 and len(p.stderr.splitlines()) == 1
+    # Pendulum: 3 observations, 1 action: 36 bytes a transition, 10^5 of them
+    assert "a pack of 10 sac seeds needs about 35 MiB (replay buffer 3 MiB, networks" in p.stderr
+    assert "8 MiB is free" in p.stderr
+    assert not (tmp_path / "p").exists()
+
+
+def test_the_replay_buffer_holds_no_more_than_the_run_can_fill():
+    from nsrl.agents import SACAgent, SpaceSpec
+    from nsrl.envs import make_env
+
+    spec = SpaceSpec.from_env(make_env("Pendulum-v1", hidden=["m=0.5:2.0"]))
+    assert SACAgent(spec, SACConfig(), 0, total_steps=30_000).buffer.capacity == 30_001
+    assert SACAgent(spec, SACConfig(buffer_size=1000), 0, total_steps=30_000).buffer.capacity == 1000
+    assert SACAgent(spec, SACConfig(), 0).buffer.capacity == 1_000_000

@@ -15,6 +15,16 @@ class UsageError(ValueError):
     """A bad input: unknown name, bad number, malformed file, missing folder, ..."""
 
 
+class SeedFailed(RuntimeError):
+    """A run (one seed, alone or in a pack) cannot go on: its losses stopped being finite, its env
+    crashed. The run ends with this reason; the other seeds of its pack go on."""
+
+
+class RunsFailed(RuntimeError):
+    """Training ended with runs that failed (each with its reason); the CLI says so in one line
+    and exits 1."""
+
+
 class OneLineParser(argparse.ArgumentParser):
     """The one ArgumentParser of nsrl's commands and scripts: an error (a parse error, or
     ``parser.error(...)``) raises :class:`UsageError`, which ``nsrl``'s main and :func:`run_script`

@@ -87,3 +87,14 @@ def bf16_pays() -> bool:
 def numerics() -> dict[str, Any]:
     """What a run's provenance records of the CPU's numerics."""
     return {"cpu": cpu_model(), "amx": has_amx(), "bf16_matmuls_run": bf16_matmuls_run()}
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux's ``MemAvailable``; ``None`` elsewhere)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None

@@ -4,10 +4,13 @@ Every agent nsrl ships is registered here, explicitly; a new one registers itsel
 :func:`register_agent` and the runner needs no change.
 """
 
+from collections.abc import Callable
+
 from nsrl.agents.base import (
     AGENT_SECTIONS,
     AGENTS,
     CONFIG_SECTIONS,
+    PACK_MEMORY,
     PACKS,
     Agent,
     AgentBuild,
@@ -24,16 +27,30 @@ from nsrl.agents.base import (
 from nsrl.agents.baselines.lilac import LILACAgent, LILACConfig
 from nsrl.agents.baselines.recurrent import RecurrentConfig, RecurrentSACAgent
 from nsrl.agents.baselines.slac import SLACAgent, SLACConfig
-from nsrl.agents.sac import OracleAgent, SACAgent, SACConfig, SACPack
+from nsrl.agents.sac import OracleAgent, SACAgent, SACConfig, SACPack, memory_per_seed
 from nsrl.agents.tde_ogd import OGDConfig, TDEAgent, TDEAgentConfig
 
 _SAC = {"sac": SACConfig}
 _TDE = {"sac": SACConfig, "tde": TDEAgentConfig}
 _TDE_OGD = {**_TDE, "ogd": OGDConfig}
-register_agent("sac", lambda b: SACAgent(b.spec, b.config.sac, b.seed), _SAC)
-register_agent("oracle", lambda b: OracleAgent(b.spec, b.config.sac, b.seed), _SAC)
-register_pack("sac", lambda b, seeds: SACPack(b.spec, b.config.sac, seeds, NoContext))
-register_pack("oracle", lambda b, seeds: SACPack(b.spec, b.config.sac, seeds, lambda: OracleContext(b.spec)))
+register_agent("sac", lambda b: SACAgent(b.spec, b.config.sac, b.seed, total_steps=b.total_steps), _SAC)
+register_agent("oracle", lambda b: OracleAgent(b.spec, b.config.sac, b.seed, total_steps=b.total_steps), _SAC)
+
+
+def _sac_memory(extra: Callable[[SpaceSpec], int]) -> Callable[[AgentBuild], dict[str, int]]:
+    """What a seed of a SAC pack holds, ``extra(spec)`` the size of its context."""
+    def memory(b: AgentBuild) -> dict[str, int]:
+        return memory_per_seed(b.spec.obs_dim + extra(b.spec), b.spec.act_dim, b.config.sac, b.total_steps)
+    return memory
+
+
+def _oracle_pack(b: AgentBuild, seeds: list[int]) -> SACPack:
+    return SACPack(b.spec, b.config.sac, seeds, lambda: OracleContext(b.spec), b.total_steps)
+
+
+register_pack("sac", lambda b, seeds: SACPack(b.spec, b.config.sac, seeds, NoContext, b.total_steps),
+              _sac_memory(lambda spec: 0))
+register_pack("oracle", _oracle_pack, _sac_memory(lambda spec: len(spec.hidden_names)))
 register_agent("tde-ogd", lambda b: TDEAgent(b, "tde-ogd", cyclegan=True, ogd=True), _TDE_OGD)
 register_agent("tde", lambda b: TDEAgent(b, "tde", cyclegan=True, ogd=False), _TDE)
 register_agent("te-ogd", lambda b: TDEAgent(b, "te-ogd", cyclegan=False, ogd=True), _TDE_OGD)
@@ -55,6 +72,7 @@ __all__ = [
     "AGENT_SECTIONS",
     "CONFIG_SECTIONS",
     "PACKS",
+    "PACK_MEMORY",
     "Agent",
     "AgentBuild",
     "Context",

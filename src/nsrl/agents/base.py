@@ -247,22 +247,33 @@ class Pack(Protocol):
     in its own env and keeps its own state, as a single run's agent does), and ``update()``, called
     once after every seed's step, takes all their due gradient steps together."""
 
+
     agents: list[Agent]
 
-    def update(self) -> None: ...
+    def update(self) -> list[tuple[Agent, str]]:
+        """All seeds' due gradient steps; returns the seeds that failed in them, and why."""
+        ...
+
+    def drop(self, agent: Agent) -> None:
+        """End a seed; the others go on exactly as before."""
+        ...
 
 
 PackFactory = Callable[[AgentBuild, list[int]], Pack]
 PACKS: dict[str, PackFactory] = {}
 """The agents that train several seeds as one pack (``nsrl train --seeds``)."""
+PACK_MEMORY: dict[str, Callable[[AgentBuild], dict[str, int]]] = {}
+"""Bytes one seed of a pack holds, by part (``{"replay buffer": ..., "networks": ...}``)."""
 
 
-def register_pack(name: str, factory: PackFactory) -> None:
+def register_pack(name: str, factory: PackFactory, memory: Callable[[AgentBuild], dict[str, int]]) -> None:
     """Make ``--agent NAME --seeds ...`` build ``factory(AgentBuild, seeds)`` (``build.seed`` is the
-    first seed's)."""
+    first seed's); ``memory(build)`` tells what one seed holds, so that a pack too big for the
+    machine is refused before it is built."""
     if name not in AGENTS:
         raise ValueError(f"register agent {name!r} before its pack")
     PACKS[name] = factory
+    PACK_MEMORY[name] = memory
 
 
 def make_pack(name: str, build: AgentBuild, seeds: list[int]) -> Pack:

@@ -8,6 +8,7 @@ besides the observation). ``sac`` and ``oracle`` differ only in their context.
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -28,7 +29,7 @@ from nsrl.agents.sac_core import (  # noqa: F401  (SACConfig, adam, OptimizerFac
 )
 from nsrl.agents.sac_fused import FusedSACUpdate
 from nsrl.agents.sac_losses import actor_loss, critic_loss, soft_target
-from nsrl.errors import UsageError
+from nsrl.errors import SeedFailed, UsageError
 
 
 class SACLearner(SACCore):
@@ -204,6 +205,7 @@ class SACAgent(Agent):
         context: Context | None = None,
         make_optimizer: OptimizerFactory = adam,
         pack: SACPack | None = None,
+        total_steps: int | None = None,
     ) -> None:
         self.spec, self.cfg = spec, cfg
         self.context = context if context is not None else NoContext()
@@ -216,7 +218,9 @@ class SACAgent(Agent):
         self.learner = pack.learner if pack is not None else SACLearner(
             in_dim, spec.act_dim, cfg, make_optimizer, seeds=1, generators=own)
         self.generator = self.learner.generators[self.member]
-        self.buffer = ReplayBuffer(cfg.buffer_size, in_dim, spec.act_dim, seed)
+        # A run stores at most one transition per step: a buffer one longer than the run never
+        # wraps (not even its write position), so holding no more changes nothing but the memory.
+        self.buffer = ReplayBuffer(buffer_capacity(cfg, total_steps), in_dim, spec.act_dim, seed)
         self.rng = np.random.default_rng([seed, 0xAC7])
         self.env_steps = 0
         self.updates = 0
@@ -296,6 +300,8 @@ class SACAgent(Agent):
         for _ in range(self.cfg.updates_per_step):
             self._stats = self.learner.update(self.buffer.sample(self.cfg.batch_size))
             self.updates += 1
+            if not bool(torch.isfinite(self._stats).all()):
+                raise SeedFailed(not_finite(self._stats))
 
     def stats(self) -> dict[str, float]:
         if self._stats is None:
@@ -332,8 +338,27 @@ class OracleAgent(SACAgent):
 
     name = "oracle"
 
-    def __init__(self, spec: SpaceSpec, cfg: SACConfig, seed: int) -> None:
-        super().__init__(spec, cfg, seed, context=OracleContext(spec))
+    def __init__(self, spec: SpaceSpec, cfg: SACConfig, seed: int, total_steps: int | None = None) -> None:
+        super().__init__(spec, cfg, seed, context=OracleContext(spec), total_steps=total_steps)
+
+
+def buffer_capacity(cfg: SACConfig, total_steps: int | None) -> int:
+    """The replay buffer's length: ``cfg.buffer_size``, or the run's steps and one where that is
+    less (the write position after the last step then still follows the data, as in a longer
+    buffer, so the run can be extended)."""
+    return cfg.buffer_size if total_steps is None else min(cfg.buffer_size, total_steps + 1)
+
+
+def memory_per_seed(in_dim: int, act_dim: int, cfg: SACConfig, total_steps: int | None) -> dict[str, int]:
+    """Bytes a seed of ``sac``/``oracle`` holds: its replay buffer (preallocated), and its networks
+    with their gradients, Adam moments and target critics."""
+    floats_per_transition = 2 * in_dim + act_dim + 2
+    dims = [in_dim, *cfg.hidden_sizes]
+    actor = sum(a * b + b for a, b in zip(dims, [*cfg.hidden_sizes, 2 * act_dim], strict=True))
+    critic_dims = [in_dim + act_dim, *cfg.hidden_sizes]
+    critic = 2 * sum(a * b + b for a, b in zip(critic_dims, [*cfg.hidden_sizes, 1], strict=True))
+    return {"replay buffer": 4 * floats_per_transition * buffer_capacity(cfg, total_steps),
+            "networks": 4 * (4 * actor + 5 * critic)}  # actor: p, g, m, v; critic: those and a target
 
 
 class SACPack:
@@ -346,7 +371,7 @@ class SACPack:
     """
 
     def __init__(self, spec: SpaceSpec, cfg: SACConfig, seeds: list[int],
-                 context: Callable[[], Context] = NoContext) -> None:
+                 context: Callable[[], Context] = NoContext, total_steps: int | None = None) -> None:
         if len(set(seeds)) != len(seeds):
             raise UsageError(f"a pack's seeds must differ, got {seeds}")
         self.seeds, self.cfg = list(seeds), cfg
@@ -355,17 +380,19 @@ class SACPack:
                                   generators=[torch.Generator().manual_seed(s) for s in seeds])
         self.agents: list[SACAgent] = []
         for seed, ctx in zip(self.seeds, contexts, strict=True):
-            self.agents.append(SACAgent(spec, cfg, seed, ctx, pack=self))
+            self.agents.append(SACAgent(spec, cfg, seed, ctx, pack=self, total_steps=total_steps))
 
-    def update(self) -> None:
+    def update(self) -> list[tuple[Agent, str]]:
         """Every seed's gradient steps after its latest transition (the seeds step in lockstep,
-        so they are due together)."""
+        so they are due together); returns the seeds whose losses stopped being finite, and why
+        (:meth:`drop` them: their numbers are lost, the others' are untouched)."""
         due = [a.due() for a in self.agents]
         if not any(due):
-            return
+            return []
         if not all(due):
             raise RuntimeError("a pack's seeds fell out of step")
         B = self.cfg.batch_size
+        failed: list[tuple[Agent, str]] = []
         for _ in range(self.cfg.updates_per_step):
             parts = [a.buffer.sample(B) for a in self.agents]
             batch = Batch(*(torch.stack([getattr(p, f) for p in parts])
@@ -374,4 +401,34 @@ class SACPack:
             for a, row in zip(self.agents, stats, strict=True):
                 a._stats = row
                 a.updates += 1
+            finite = torch.isfinite(stats).all(1).tolist()
+            failed = [(a, not_finite(a._stats)) for a, ok in zip(self.agents, finite, strict=True) if not ok]
+            if failed:
+                break
+        return failed
+
+    def drop(self, agent: Agent) -> None:
+        """End ``agent``'s seed: the pack goes on with the others, each exactly as before (their
+        states move to a learner of one seed fewer)."""
+        keep = [a for a in self.agents if a is not agent]
+        if len(keep) == len(self.agents):
+            raise ValueError("not a seed of this pack")
+        if not keep:
+            self.agents = []
+            return
+        states = [a.learner.seed_state(a.member) for a in keep]
+        old = self.learner
+        self.learner = SACLearner(old.actor.trunk.layers[0].weight.shape[1], old.actor.act_dim, self.cfg,
+                                  seeds=len(keep), generators=[torch.Generator() for _ in keep])
+        for k, (a, state) in enumerate(zip(keep, states, strict=True)):
+            self.learner.load_seed_state(k, state)
+            a.learner, a.member, a.generator = self.learner, k, self.learner.generators[k]
+        self.agents = keep
+
+
+def not_finite(stats: torch.Tensor) -> str:
+    """Why a seed's update failed: its statistics that are not finite."""
+    bad = [f"{name} {value}" for name, value in zip(SACLearner.STAT_NAMES, stats.tolist(), strict=True)
+           if not math.isfinite(value)]
+    return "the SAC update's " + ", ".join(bad) + " (not finite)"
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from nsrl.cli.args import key_value, parse_seeds
-from nsrl.errors import OneLineParser, UsageError
+from nsrl.errors import OneLineParser, RunsFailed, UsageError
 
 
 def _task(text: str) -> list[float]:
@@ -313,6 +313,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as e:
         print(f"nsrl: error: {e}", file=sys.stderr)
         return 2
+    except RunsFailed as e:  # each failure was said as it happened; this line sums them up
+        print(f"nsrl: error: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("nsrl: interrupted", file=sys.stderr)
         return 130

@@ -24,9 +24,11 @@ from typing import Any
 import gymnasium as gym
 import torch
 
-from nsrl.agents import PACKS, Agent, AgentBuild, SpaceSpec, make_agent, make_pack
+from nsrl import hardware
+from nsrl.agents import PACK_MEMORY, PACKS, Agent, AgentBuild, SpaceSpec, make_agent, make_pack
+from nsrl.agents.base import Pack
 from nsrl.envs.registration import make_env
-from nsrl.errors import UsageError
+from nsrl.errors import RunsFailed, SeedFailed, UsageError
 from nsrl.experiments import provenance
 from nsrl.experiments.checkpoint import env_state, load_env_state, load_latest, save_checkpoint
 from nsrl.experiments.config import RunConfig, dump_config, load_config
@@ -233,7 +235,8 @@ class SeedLoop:
         self._task = display.task(name, self.cfg.train.steps, completed=self.loop.step)
         self.bar = self._task.__enter__()
         self.last_return = "-"
-        self.over = False
+        self.over = False  # reached its steps, or failed
+        self.failed = False
 
     @property
     def running(self) -> bool:
@@ -287,13 +290,25 @@ class SeedLoop:
 
 
 def train_together(runs: list[Run], resume_states: list[dict[str, Any] | None],
-                   pack_update: Callable[[], None] | None = None) -> None:
-    """Train ``runs`` step by step side by side: each run's env steps, then ``pack_update`` (the
-    gradient steps of a pack whose seeds are the runs' agents; ``None``: each agent learns in its
-    own step), then each run's bookkeeping. One run is the case of one."""
+                   pack: Pack | None = None) -> None:
+    """Train ``runs`` step by step side by side: each run's env step, then the ``pack``'s gradient
+    steps (a pack whose seeds are the runs' agents; ``None``: each agent learns in its own step),
+    then each run's bookkeeping. One run is the case of one.
+
+    A run that fails (its env raises, its losses stop being finite) ends there, without a final
+    checkpoint, and leaves the pack; the others go on. :class:`RunsFailed` then names them all."""
     configure_torch(runs[0].cfg)
     display = Display()
     loops: list[SeedLoop] = []
+    failed: list[str] = []
+
+    def fail(sl: SeedLoop, why: str) -> None:
+        sl.over = sl.failed = True
+        failed.append(f"{sl.run.out} failed at step {sl.loop.step}: {why}")
+        say(failed[-1])
+        if pack is not None:
+            pack.drop(sl.run.agent)
+
     try:
         for run, state in zip(runs, resume_states, strict=True):
             name = "train" if len(runs) == 1 else f"train seed {run.cfg.train.seed}"
@@ -302,16 +317,27 @@ def train_together(runs: list[Run], resume_states: list[dict[str, Any] | None],
             live = [sl for sl in loops if sl.running]
             if not live:
                 break
-            dones = [sl.env_step() for sl in live]
-            if pack_update is not None:
-                pack_update()
-            for sl, done in zip(live, dones, strict=True):
-                sl.after_step(done)
+            stepped = []
+            for sl in live:
+                try:
+                    stepped.append((sl, sl.env_step()))
+                except Exception as e:  # the env, or a lone agent's update: this run's end, not the others'
+                    fail(sl, f"{type(e).__name__}: {e}" if not isinstance(e, SeedFailed) else str(e))
+            if pack is not None:
+                of = {id(sl.run.agent): sl for sl, _ in stepped}
+                for agent, why in pack.update():
+                    fail(of[id(agent)], why)
+            for sl, done in stepped:
+                if not sl.over:
+                    sl.after_step(done)
         for sl in loops:
-            sl.finish()
+            if not sl.failed:
+                sl.finish()
     finally:
         for sl in loops:
             sl.close()
+    if failed:
+        raise RunsFailed("; ".join(failed))
 
 
 # -- entry points used by the CLI and the Python API ----------------------------------------------
@@ -377,6 +403,21 @@ def clear_run(out: Path) -> None:
             p.unlink()
 
 
+def check_pack_memory(agent: str, build: AgentBuild, seeds: int) -> None:
+    """Refuse, in one line, a pack that would not fit in the memory this machine has free."""
+    per_seed = PACK_MEMORY[agent](build)
+    need, free = seeds * sum(per_seed.values()), hardware.available_memory()
+    if free is not None and need > 0.9 * free:
+        parts = ", ".join(f"{name} {fmt_bytes(v)}" for name, v in per_seed.items())
+        raise UsageError(f"a pack of {seeds} {agent} seeds needs about {fmt_bytes(need)} ({parts} per"
+                         f" seed) and {fmt_bytes(free)} is free: fewer --seeds, or a smaller"
+                         " sac.buffer_size")
+
+
+def fmt_bytes(n: float) -> str:
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.0f} MiB"
+
+
 def start_pack(cfg: RunConfig, seeds: list[int], out: Path, force: bool = False,
                make: EnvFactory | None = None, folders: list[Path] | None = None) -> list[Path]:
     """Train one run per seed of ``seeds`` (the runs differ only in ``train.seed``) in this process,
@@ -414,7 +455,9 @@ def start_pack(cfg: RunConfig, seeds: list[int], out: Path, force: bool = False,
     probe = factory()
     spec = SpaceSpec.from_env(probe)
     probe.close()
-    pack = make_pack(cfg.agent, AgentBuild.of(cfg.agent, spec, cfg, seeds[0], factory), seeds)
+    build = AgentBuild.of(cfg.agent, spec, cfg, seeds[0], factory)
+    check_pack_memory(cfg.agent, build, len(seeds))
+    pack = make_pack(cfg.agent, build, seeds)
     runs = [Run(c, f, factory, agent=a) for c, f, a in zip(configs, folders, pack.agents, strict=True)]
     for run in runs:
         if holds_run(run.out):
@@ -423,7 +466,7 @@ def start_pack(cfg: RunConfig, seeds: list[int], out: Path, force: bool = False,
         (run.out / "config.toml").write_text(dump_config(run.cfg))
         provenance.record(run.out, "start", {**run.numerics(), "pack": seeds})
         run.agent.save_artifacts(run.out)
-    train_together(runs, [None] * len(runs), pack.update)
+    train_together(runs, [None] * len(runs), pack)
     return folders
 
 
