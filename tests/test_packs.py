@@ -248,3 +248,15 @@ def test_the_replay_buffer_holds_no_more_than_the_run_can_fill():
     assert SACAgent(spec, SACConfig(), 0, total_steps=30_000).buffer.capacity == 30_001
     assert SACAgent(spec, SACConfig(buffer_size=1000), 0, total_steps=30_000).buffer.capacity == 1000
     assert SACAgent(spec, SACConfig(), 0).buffer.capacity == 1_000_000
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--agent", "sac", "--device", "tpu"], "train.device must be cpu or cuda[:N], got 'tpu'"),
+    (["--agent", "lilac", "--device", "cuda"], "agent 'lilac' trains on the CPU only"),
+    pytest.param(["--agent", "sac", "--device", "cuda"], "sees no CUDA device",
+                 marks=pytest.mark.skipif(torch.cuda.is_available(), reason="this torch has CUDA")),
+])
+def test_a_device_that_is_not_there_or_not_for_the_agent_is_one_line(tmp_path, args, message):
+    p = nsrl("train", *PENDULUM, "--steps", 100, "--out", tmp_path / "r", *args, check=False)
+    assert p.returncode == 2 and message in p.stderr and len(p.stderr.splitlines()) == 1
+    assert not (tmp_path / "r").exists()

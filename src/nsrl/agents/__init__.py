@@ -33,8 +33,10 @@ from nsrl.agents.tde_ogd import OGDConfig, TDEAgent, TDEAgentConfig
 _SAC = {"sac": SACConfig}
 _TDE = {"sac": SACConfig, "tde": TDEAgentConfig}
 _TDE_OGD = {**_TDE, "ogd": OGDConfig}
-register_agent("sac", lambda b: SACAgent(b.spec, b.config.sac, b.seed, total_steps=b.total_steps), _SAC)
-register_agent("oracle", lambda b: OracleAgent(b.spec, b.config.sac, b.seed, total_steps=b.total_steps), _SAC)
+register_agent("sac", lambda b: SACAgent(b.spec, b.config.sac, b.seed, total_steps=b.total_steps,
+                                         device=b.device), _SAC)
+register_agent("oracle", lambda b: OracleAgent(b.spec, b.config.sac, b.seed, total_steps=b.total_steps,
+                                               device=b.device), _SAC)
 
 
 def _sac_memory(extra: Callable[[SpaceSpec], int]) -> Callable[[AgentBuild], dict[str, int]]:
@@ -45,11 +47,14 @@ def _sac_memory(extra: Callable[[SpaceSpec], int]) -> Callable[[AgentBuild], dic
 
 
 def _oracle_pack(b: AgentBuild, seeds: list[int]) -> SACPack:
-    return SACPack(b.spec, b.config.sac, seeds, lambda: OracleContext(b.spec), b.total_steps)
+    return SACPack(b.spec, b.config.sac, seeds, lambda: OracleContext(b.spec), b.total_steps, b.device)
 
 
-register_pack("sac", lambda b, seeds: SACPack(b.spec, b.config.sac, seeds, NoContext, b.total_steps),
-              _sac_memory(lambda spec: 0))
+def _sac_pack(b: AgentBuild, seeds: list[int]) -> SACPack:
+    return SACPack(b.spec, b.config.sac, seeds, NoContext, b.total_steps, b.device)
+
+
+register_pack("sac", _sac_pack, _sac_memory(lambda spec: 0))
 register_pack("oracle", _oracle_pack, _sac_memory(lambda spec: len(spec.hidden_names)))
 register_agent("tde-ogd", lambda b: TDEAgent(b, "tde-ogd", cyclegan=True, ogd=True), _TDE_OGD)
 register_agent("tde", lambda b: TDEAgent(b, "tde", cyclegan=True, ogd=False), _TDE)

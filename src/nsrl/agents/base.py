@@ -200,13 +200,15 @@ class AgentBuild:
     make_env: Callable[[], gym.Env] | None = None
     run_dir: Path | None = None
     total_steps: int | None = None
+    device: str = "cpu"
 
     @classmethod
     def of(cls, agent: str, spec: SpaceSpec, run_config: Any, seed: int,
            make_env: Callable[[], gym.Env] | None = None, run_dir: Path | None = None) -> AgentBuild:
         """The build of ``agent`` from a run's config: its own sections, the run's total steps."""
         sections = types.SimpleNamespace(**{s: getattr(run_config, s) for s in AGENT_SECTIONS.get(agent, ())})
-        return cls(spec, sections, seed, make_env, run_dir, total_steps=int(run_config.train.steps))
+        return cls(spec, sections, seed, make_env, run_dir, total_steps=int(run_config.train.steps),
+                   device=str(getattr(run_config.train, "device", "cpu")))
 
 
 AgentFactory = Callable[[AgentBuild], Agent]

@@ -24,18 +24,19 @@ class ReplayBuffer:
     ``terminated`` is stored, ``truncated`` is not: a time-limit cut still bootstraps from ``s'``.
     """
 
-    def __init__(self, capacity: int, obs_dim: int, act_dim: int, seed: int) -> None:
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int, seed: int, device: str = "cpu") -> None:
         if capacity <= 0:
             raise ValueError("replay buffer capacity must be positive")
         self.capacity = int(capacity)
-        self.obs = torch.zeros(self.capacity, obs_dim)
-        self.next_obs = torch.zeros(self.capacity, obs_dim)
-        self.act = torch.zeros(self.capacity, act_dim)
-        self.rew = torch.zeros(self.capacity)
-        self.terminated = torch.zeros(self.capacity)
+        self.device = torch.device(device)
+        self.obs = torch.zeros(self.capacity, obs_dim, device=self.device)
+        self.next_obs = torch.zeros(self.capacity, obs_dim, device=self.device)
+        self.act = torch.zeros(self.capacity, act_dim, device=self.device)
+        self.rew = torch.zeros(self.capacity, device=self.device)
+        self.terminated = torch.zeros(self.capacity, device=self.device)
         self.ptr = 0
         self.size = 0
-        self.generator = torch.Generator().manual_seed(int(seed))
+        self.generator = torch.Generator().manual_seed(int(seed))  # on the CPU: the same draws everywhere
 
     def add(
         self, obs: np.ndarray, act: np.ndarray, rew: float, next_obs: np.ndarray, terminated: bool
@@ -50,7 +51,7 @@ class ReplayBuffer:
         self.size = min(self.size + 1, self.capacity)
 
     def sample(self, batch_size: int) -> Batch:
-        idx = torch.randint(0, self.size, (batch_size,), generator=self.generator)
+        idx = torch.randint(0, self.size, (batch_size,), generator=self.generator).to(self.device)
         return Batch(
             self.obs[idx], self.act[idx], self.rew[idx], self.next_obs[idx], self.terminated[idx]
         )

@@ -45,12 +45,14 @@ class SACLearner(SACCore):
         make_optimizer: OptimizerFactory = adam,
         seeds: int = 1,
         generators: Sequence[torch.Generator] | None = None,
+        device: str = "cpu",
     ) -> None:
         self.cfg = cfg
         if seeds > 1 and (cfg.update != "fused" or cfg.parallel_update or cfg.compile):
             raise UsageError("a pack of seeds trains with sac.update = 'fused'"
                              " (no parallel_update, no compile)")
-        super().__init__(obs_dim, obs_dim, act_dim, cfg, make_optimizer, seeds=seeds, generators=generators)
+        super().__init__(obs_dim, obs_dim, act_dim, cfg, make_optimizer, seeds=seeds, generators=generators,
+                         device=device)
         self._pool: ThreadPoolExecutor | None = None
         if cfg.parallel_update:
             self._snapshot = TwinQ(obs_dim, act_dim, cfg.hidden_sizes).requires_grad_(False)
@@ -206,6 +208,7 @@ class SACAgent(Agent):
         make_optimizer: OptimizerFactory = adam,
         pack: SACPack | None = None,
         total_steps: int | None = None,
+        device: str = "cpu",
     ) -> None:
         self.spec, self.cfg = spec, cfg
         self.context = context if context is not None else NoContext()
@@ -216,11 +219,12 @@ class SACAgent(Agent):
         self.member = 0 if pack is None else len(pack.agents)
         own = [torch.Generator().manual_seed(seed)]
         self.learner = pack.learner if pack is not None else SACLearner(
-            in_dim, spec.act_dim, cfg, make_optimizer, seeds=1, generators=own)
+            in_dim, spec.act_dim, cfg, make_optimizer, seeds=1, generators=own, device=device)
         self.generator = self.learner.generators[self.member]
         # A run stores at most one transition per step: a buffer one longer than the run never
         # wraps (not even its write position), so holding no more changes nothing but the memory.
-        self.buffer = ReplayBuffer(buffer_capacity(cfg, total_steps), in_dim, spec.act_dim, seed)
+        self.buffer = ReplayBuffer(buffer_capacity(cfg, total_steps), in_dim, spec.act_dim, seed,
+                                   device=str(self.learner.device))
         self.rng = np.random.default_rng([seed, 0xAC7])
         self.env_steps = 0
         self.updates = 0
@@ -258,14 +262,15 @@ class SACAgent(Agent):
             a = self.rng.uniform(-1.0, 1.0, self.spec.act_dim).astype(np.float32)
         else:
             with torch.inference_mode():
-                obs_1O = torch.from_numpy(self._aug).unsqueeze(0)
+                device = self.learner.device
+                obs_1O = torch.from_numpy(self._aug).unsqueeze(0).to(device)
                 actor = self.learner.actor
                 if explore:
-                    eps_1A = torch.randn(1, self.spec.act_dim, generator=self.generator)
+                    eps_1A = torch.randn(1, self.spec.act_dim, generator=self.generator).to(device)
                     a_t = actor.sample(obs_1O, eps_1A, self.member)[0]
                 else:
                     a_t = actor.deterministic(obs_1O, self.member)
-                a = a_t[0].numpy()
+                a = a_t[0].cpu().numpy()
         self._act = a
         return self.spec.to_env_action(a)
 
@@ -338,8 +343,9 @@ class OracleAgent(SACAgent):
 
     name = "oracle"
 
-    def __init__(self, spec: SpaceSpec, cfg: SACConfig, seed: int, total_steps: int | None = None) -> None:
-        super().__init__(spec, cfg, seed, context=OracleContext(spec), total_steps=total_steps)
+    def __init__(self, spec: SpaceSpec, cfg: SACConfig, seed: int, total_steps: int | None = None,
+                 device: str = "cpu") -> None:
+        super().__init__(spec, cfg, seed, context=OracleContext(spec), total_steps=total_steps, device=device)
 
 
 def buffer_capacity(cfg: SACConfig, total_steps: int | None) -> int:
@@ -371,13 +377,14 @@ class SACPack:
     """
 
     def __init__(self, spec: SpaceSpec, cfg: SACConfig, seeds: list[int],
-                 context: Callable[[], Context] = NoContext, total_steps: int | None = None) -> None:
+                 context: Callable[[], Context] = NoContext, total_steps: int | None = None,
+                 device: str = "cpu") -> None:
         if len(set(seeds)) != len(seeds):
             raise UsageError(f"a pack's seeds must differ, got {seeds}")
         self.seeds, self.cfg = list(seeds), cfg
         contexts = [context() for _ in seeds]
         self.learner = SACLearner(spec.obs_dim + contexts[0].dim, spec.act_dim, cfg, seeds=len(seeds),
-                                  generators=[torch.Generator().manual_seed(s) for s in seeds])
+                                  generators=[torch.Generator().manual_seed(s) for s in seeds], device=device)
         self.agents: list[SACAgent] = []
         for seed, ctx in zip(self.seeds, contexts, strict=True):
             self.agents.append(SACAgent(spec, cfg, seed, ctx, pack=self, total_steps=total_steps))
@@ -419,7 +426,8 @@ class SACPack:
         states = [a.learner.seed_state(a.member) for a in keep]
         old = self.learner
         self.learner = SACLearner(old.actor.trunk.layers[0].weight.shape[1], old.actor.act_dim, self.cfg,
-                                  seeds=len(keep), generators=[torch.Generator() for _ in keep])
+                                  seeds=len(keep), generators=[torch.Generator() for _ in keep],
+                                  device=str(old.device))
         for k, (a, state) in enumerate(zip(keep, states, strict=True)):
             self.learner.load_seed_state(k, state)
             a.learner, a.member, a.generator = self.learner, k, self.learner.generators[k]

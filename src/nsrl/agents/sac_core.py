@@ -121,7 +121,7 @@ class SACCore:
     one): the actor is ``seeds`` members, the critic ``2 * seeds``, ``log_alpha`` has ``seeds``
     entries. ``generators`` (one per seed) draw each seed's initial weights and its update noise,
     so that a seed's run does not depend on its pack; ``None`` (one seed only) uses torch's
-    global generator.
+    global generator. ``device``: where the networks and optimizers live (drawn on the CPU).
 
     ``actor_in`` and ``critic_in`` are the inputs the actor and the critics see besides the
     action; ``actor_also`` / ``critic_also`` are parameters that share the actor's / critic's
@@ -142,6 +142,7 @@ class SACCore:
         target_also: Iterable[nn.Parameter] = (),
         seeds: int = 1,
         generators: Sequence[torch.Generator] | None = None,
+        device: str = "cpu",
     ) -> None:
         if generators is not None and len(generators) != seeds:
             raise ValueError(f"a pack of {seeds} seeds needs {seeds} generators, got {len(generators)}")
@@ -155,9 +156,13 @@ class SACCore:
         self.critic_target = TwinQ(critic_in, act_dim, cfg.hidden_sizes, seeds, generators)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
+        # Drawn on the CPU (the same weights on every device), then moved, before any optimizer.
+        self.device = torch.device(device)
+        for net in (self.actor, self.critic, self.critic_target):
+            net.to(self.device)
         # One seed: a 0-d tensor, as a seed's slice of a pack's (K,) and every older checkpoint.
         shape = () if seeds == 1 else (seeds,)
-        self.log_alpha = nn.Parameter(torch.full(shape, float(np.log(cfg.init_alpha))))
+        self.log_alpha = nn.Parameter(torch.full(shape, float(np.log(cfg.init_alpha)), device=self.device))
         self.target_entropy = -float(act_dim) if cfg.target_entropy is None else float(cfg.target_entropy)
         self.actor_opt = make_optimizer([*actor_also, *self.actor.parameters()], cfg.lr)
         self.critic_opt = make_optimizer([*critic_also, *self.critic.parameters()], cfg.lr)

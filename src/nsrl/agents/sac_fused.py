@@ -137,12 +137,16 @@ def _tanh_gaussian(
     return act_BA, logp_BA.sum(-1), log_std_BA, t_BA
 
 
-def seed_noise(generators: Sequence[torch.Generator | None], b: int, a: int) -> torch.Tensor:
+def seed_noise(generators: Sequence[torch.Generator | None], b: int, a: int,
+               device: torch.device | None = None) -> torch.Tensor:
     """Standard-normal noise ``(K, b, a)``, seed ``k``'s rows drawn by ``generators[k]`` (``None``:
-    torch's global generator), so a seed's draws do not depend on the seeds packed beside it."""
+    torch's global generator), so a seed's draws do not depend on the seeds packed beside it.
+    Drawn on the CPU and moved to ``device``: the same numbers on every device."""
     if len(generators) == 1:
-        return torch.randn(1, b, a, generator=generators[0])
-    return torch.stack([torch.randn(b, a, generator=g) for g in generators])
+        noise = torch.randn(1, b, a, generator=generators[0])
+    else:
+        noise = torch.stack([torch.randn(b, a, generator=g) for g in generators])
+    return noise if device is None or device.type == "cpu" else noise.to(device, non_blocking=True)
 
 
 class FusedSACUpdate:
@@ -171,7 +175,7 @@ class FusedSACUpdate:
 
         # Target (sac_losses.soft_target): a' ~ pi(s'), min_j Q'_j(s', a') - alpha log pi(a'|s').
         mean_n, raw_n = self.actor.forward(batch.next_obs_BO).chunk(2, dim=-1)
-        next_act, next_logp, _, _ = _tanh_gaussian(mean_n, raw_n, seed_noise(gens, B, A))
+        next_act, next_logp, _, _ = _tanh_gaussian(mean_n, raw_n, seed_noise(gens, B, A, L.device))
         next_in = twin_inputs(torch.cat([batch.next_obs_BO, next_act], -1))
         next_q = self.target.forward(next_in).view(K, 2, B).min(1).values
         target_KB = batch.rew_B + self.gamma * (1.0 - batch.terminated_B) * (next_q - alpha_K1 * next_logp)
@@ -186,7 +190,7 @@ class FusedSACUpdate:
 
         # Actor (sac_losses.actor_loss): mean_b [alpha log pi(a|s) - min_j Q_j(s, a)], a = tanh(pre).
         mean_BA, raw_BA = self.actor.forward(batch.obs_BO, save=True).chunk(2, dim=-1)
-        eps_BA = seed_noise(gens, B, A)
+        eps_BA = seed_noise(gens, B, A, L.device)
         act_BA, logp_B, log_std_BA, t_BA = _tanh_gaussian(mean_BA, raw_BA, eps_BA)
         sa_pi = twin_inputs(torch.cat([batch.obs_BO, act_BA], -1))
         qa_K2B = self.critic.forward(sa_pi, save=True).view(K, 2, B)

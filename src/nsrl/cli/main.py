@@ -58,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--eval-every", type=int)
     t.add_argument("--eval-episodes", type=int)
     t.add_argument("--threads", type=int)
+    t.add_argument("--device", help="cpu (default) or cuda[:N] where torch has one (sac, oracle)")
     t.add_argument("--tde", type=Path, metavar="FILE",
                    help="reuse a TDE fitted by `nsrl tde fit` (agents tde-ogd, tde, te-ogd)")
     t.add_argument("--force", action="store_true", help="overwrite a run already in --out")
@@ -138,6 +139,7 @@ def _train_config(a: argparse.Namespace) -> Any:
         ("train", "eval_every"): a.eval_every,
         ("train", "eval_episodes"): a.eval_episodes,
         ("train", "threads"): a.threads,
+        ("train", "device"): a.device,
         ("tde", "file"): str(a.tde) if a.tde else None,
     }
     for path, value in flags.items():

@@ -13,7 +13,7 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import tomli_w
 
@@ -67,6 +67,13 @@ class TrainConfig:
     matmul_precision: str = "highest"
     """``highest`` = exact fp32 matmuls; ``medium`` lets oneDNN use bf16 inside them, which it does
     on AMX CPUs only (elsewhere they stay fp32; the run's provenance says which)."""
+    device: str = "cpu"
+    """Where the networks, their updates and the replay buffers live: ``cpu``, or ``cuda``
+    (``cuda:N``) where torch has a CUDA device (agents ``sac`` and ``oracle``). Weights are drawn
+    and random numbers made on the CPU either way, so a seed starts the same on every device."""
+
+    ADDED_KEYS: ClassVar[dict[str, Any]] = {"device": "cpu"}
+    """What runs saved before these keys existed were made with (read when they resume)."""
 
 
 class RunConfig:

@@ -111,10 +111,35 @@ def validate(cfg: RunConfig) -> None:
     check_seed(t.seed)
     if t.matmul_precision not in ("highest", "high", "medium"):
         raise UsageError(f"matmul_precision must be highest|high|medium, got {t.matmul_precision!r}")
+    check_device(t.device, cfg.agent)
     for name in cfg.agent_sections():  # each section checks its own values (set after it was made, too)
         check = getattr(getattr(cfg, name), "__post_init__", None)
         if check is not None:
             check()
+
+
+DEVICE_AGENTS = ("sac", "oracle")
+"""The agents that train on a device other than the CPU (``train.device``)."""
+
+
+def check_device(device: str, agent: str) -> None:
+    """``train.device`` names a device torch has here and the agent can use; one line otherwise."""
+    try:
+        d = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise UsageError(f"train.device must be cpu or cuda[:N], got {device!r}") from None
+    if d.type == "cpu":
+        return
+    if d.type != "cuda":
+        raise UsageError(f"train.device must be cpu or cuda[:N], got {device!r}")
+    if agent and agent not in DEVICE_AGENTS:
+        raise UsageError(f"agent {agent!r} trains on the CPU only ({', '.join(DEVICE_AGENTS)} take"
+                         " train.device)")
+    if not torch.cuda.is_available():
+        raise UsageError(f"train.device = {device!r}: this torch ({torch.__version__}) sees no CUDA device;"
+                         " use cpu")
+    if d.index is not None and d.index >= torch.cuda.device_count():
+        raise UsageError(f"train.device = {device!r}: there are {torch.cuda.device_count()} CUDA devices")
 
 
 def configure_torch(cfg: RunConfig) -> None:

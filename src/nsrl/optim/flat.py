@@ -35,7 +35,9 @@ class FlatParams:
         # element then takes the kernel's vector path, none its scalar tail, so an element's
         # arithmetic does not depend on where it lies, e.g. its seed's place in a pack.
         padded = -(-n // PAD) * PAD
-        storage, grad_storage = torch.zeros(padded, dtype=dtype), torch.zeros(padded, dtype=dtype)
+        device = self.params[0].device
+        storage = torch.zeros(padded, dtype=dtype, device=device)
+        grad_storage = torch.zeros(padded, dtype=dtype, device=device)
         self.data, self.grad = storage[:n], grad_storage[:n]
         offset = 0
         for p in self.params:
@@ -66,7 +68,7 @@ class FlatParams:
             per = n // seeds
             parts.append(torch.arange(offset + k * per, offset + (k + 1) * per))
             offset += n
-        return torch.cat(parts)
+        return torch.cat(parts).to(self.data.device)
 
     def check_views(self) -> None:
         """Raise if some code replaced a parameter's storage or gradient (views broken)."""
