@@ -189,6 +189,17 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         if closure is not None:
             with torch.enable_grad():
                 loss = closure()
+        self.project()
+        if self.base is not None:
+            self.base.step()
+        else:
+            self.flat.data.add_(self.flat.grad, alpha=-self.param_groups[0]["lr"])  # eq. 14
+        return loss
+
+    @torch.no_grad()
+    def project(self) -> None:
+        """Eq. 13 and Algorithm 2's enqueue, without the step: the flat gradient becomes ``lambda``
+        (float32-rounded) and ``lambda`` joins the window. :meth:`step` is this, then the step."""
         g = self.flat.grad
         if self.window == 0:
             keep = torch.ones((), dtype=torch.bool, device=g.device)
@@ -237,11 +248,6 @@ class SlidingWindowOGD(torch.optim.Optimizer):
             g.copy_(lam)  # the projected gradient, float32-rounded, is what gets applied
         self._removed_sum += self.removed_frac()
         self._removed_steps += 1
-        if self.base is not None:
-            self.base.step()
-        else:
-            self.flat.data.add_(g, alpha=-self.param_groups[0]["lr"])  # eq. 14
-        return loss
 
     # ------------------------------------------------------------------ inspection
 
