@@ -260,3 +260,36 @@ def test_a_device_that_is_not_there_or_not_for_the_agent_is_one_line(tmp_path, a
     p = nsrl("train", *PENDULUM, "--steps", 100, "--out", tmp_path / "r", *args, check=False)
     assert p.returncode == 2 and message in p.stderr and len(p.stderr.splitlines()) == 1
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("adam", [True, False])
+def test_ogd_in_a_pack_projects_each_seed_against_its_own_window_as_alone(adam):
+    from nsrl.optim import FlatAdam
+    from nsrl.optim.ogd import PackOGD, SlidingWindowOGD
+
+    seeds = [2, 5, 9]
+
+    def params(seed_list: list[int]) -> list[torch.nn.Parameter]:
+        gs = [torch.Generator().manual_seed(s) for s in seed_list]
+        return [torch.nn.Parameter(torch.cat([torch.randn(1, *shape, generator=g) for g in gs]))
+                for shape in ((6, 4), (3,))]
+
+    base = FlatAdam if adam else None
+    packed = params(seeds)
+    pack = PackOGD(packed, len(seeds), window=3, lr=0.01, base=base, dtype=torch.float32)
+    alone = {s: params([s]) for s in seeds}
+    single = {s: SlidingWindowOGD(alone[s], window=3, lr=0.01, base=base, dtype=torch.float32) for s in seeds}
+    for step in range(6):
+        for k, s in enumerate(seeds):
+            g = torch.Generator().manual_seed(1000 * s + step)
+            grads = [torch.randn(p.shape[1:], generator=g) for p in packed]
+            for p, q, gr in zip(packed, alone[s], grads, strict=True):
+                p.grad[k] = gr
+                q.grad[0] = gr
+            single[s].step()
+        pack.step()
+        for k, s in enumerate(seeds):
+            assert all(torch.equal(p[k], q[0]) for p, q in zip(packed, alone[s], strict=True)), (step, s)
+    for k, s in enumerate(seeds):
+        assert same(pack.seed_state_dict(k, len(seeds)), single[s].state_dict())
+        assert pack.pop_removed_mean(k) == single[s].pop_removed_mean()

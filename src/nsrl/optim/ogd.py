@@ -385,3 +385,70 @@ class SlidingWindowOGD(torch.optim.Optimizer):
         for p in self.flat.params:
             if p.grad is None or p.grad.untyped_storage().data_ptr() != ptr:
                 raise RuntimeError("a parameter's .grad no longer views the flat gradient buffer")
+
+
+class PackOGD(torch.optim.Optimizer):
+    """Sliding-window OGD for a pack of ``seeds`` seeds stacked on each parameter's first axis:
+    seed ``k``'s part of the flat gradient is projected against seed ``k``'s own window, as a
+    single run's :class:`SlidingWindowOGD` projects its gradient (the same vector, the same ops:
+    bit for bit), then one step takes all seeds (``base``, e.g. :class:`~nsrl.optim.FlatAdam`, or
+    eq. 14's plain step). ``seed_state_dict(k)`` is what the single run's optimizer saves."""
+
+    def __init__(self, params: Iterable[nn.Parameter], seeds: int, window: int = 10, lr: float = 3e-4,
+                 base: Callable[..., torch.optim.Optimizer] | None = None, **ogd_kwargs: Any) -> None:
+        params = list(params)
+        self.base: torch.optim.Optimizer | None = base(params, lr=lr) if base is not None else None
+        flat = getattr(self.base, "flat", None) if self.base is not None else FlatParams(params)
+        if not isinstance(flat, FlatParams):
+            raise TypeError("PackOGD's base must step a FlatParams buffer (FlatAdam)")
+        self.flat, self.seeds = flat, seeds
+        super().__init__(flat.params, {"lr": lr})
+        if self.base is not None:
+            self.param_groups = self.base.param_groups
+        self.index = [flat.seed_index(k, seeds) for k in range(seeds)]
+        # One projector per seed, on a buffer as long as that seed's part (its gradient is copied
+        # in, projected, and copied back: the single run's vector, in the single run's order).
+        self.projectors = [SlidingWindowOGD([nn.Parameter(torch.zeros(len(idx), device=flat.data.device))],
+                                            window=window, lr=lr, **ogd_kwargs) for idx in self.index]
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        del set_to_none  # the flat views must survive
+        self.flat.zero_grad()
+
+    @torch.no_grad()
+    def step(self, closure: Callable[[], Any] | None = None) -> Any:  # type: ignore[override]
+        assert closure is None, "PackOGD does not take a closure"
+        g = self.flat.grad
+        for idx, proj in zip(self.index, self.projectors, strict=True):
+            proj.flat.grad.copy_(g[idx])
+            proj.project()
+            g[idx] = proj.flat.grad
+        if self.base is not None:
+            self.base.step()
+        else:
+            self.flat.data.add_(g, alpha=-self.param_groups[0]["lr"])  # eq. 14
+        return None
+
+    def seed_state_dict(self, k: int, seeds: int) -> dict[str, Any]:
+        """Seed ``k``'s state: what :class:`SlidingWindowOGD` on that seed alone saves."""
+        if seeds != self.seeds:
+            raise ValueError(f"this pack has {self.seeds} seeds, not {seeds}")
+        state = self.projectors[k].state_dict()
+        state["param_groups"] = [{key: v for key, v in g.items() if key != "params"}
+                                 for g in self.param_groups]
+        seed_base = getattr(self.base, "seed_state_dict", None)
+        state["base"] = None if self.base is None else copy.deepcopy(seed_base(k, seeds))  # type: ignore[misc]
+        return state
+
+    def load_seed_state_dict(self, k: int, seeds: int, state: dict[str, Any]) -> None:
+        if (state["base"] is None) != (self.base is None):
+            raise ValueError("state and optimizer disagree on whether a base optimizer is used")
+        proj = self.projectors[k]  # a projector only: its own hyper-parameters stay
+        own = [{key: v for key, v in g.items() if key != "params"} for g in proj.param_groups]
+        proj.load_state_dict({**state, "base": None, "param_groups": own})
+        if self.base is not None:
+            self.base.load_seed_state_dict(k, seeds, state["base"])  # type: ignore[attr-defined]
+
+    def pop_removed_mean(self, k: int) -> float | None:
+        """Seed ``k``'s mean share of the gradient norm removed since the last call."""
+        return self.projectors[k].pop_removed_mean()
