@@ -293,3 +293,20 @@ def test_ogd_in_a_pack_projects_each_seed_against_its_own_window_as_alone(adam):
     for k, s in enumerate(seeds):
         assert same(pack.seed_state_dict(k, len(seeds)), single[s].state_dict())
         assert pack.pop_removed_mean(k) == single[s].pop_removed_mean()
+
+
+TINY_TDE = ["--set", "tde.fit.tasks=3", "--set", "tde.fit.transitions=50", "--set", "tde.fit.gan_steps=10",
+            "--set", "tde.fit.ae_steps=10"]
+
+
+@pytest.mark.parametrize("agent, extra", [("tde-ogd", []), ("te-ogd", ["--set", "tde.refit_at=[300]",
+                                                                       "--set", "tde.refit_tasks=2",
+                                                                       "--set", "tde.refit_transitions=40",
+                                                                       "--set", "tde.refit_ae_steps=5"])])
+def test_tde_agents_pack_too_each_seed_with_its_own_tde_and_ogd_window(tmp_path, agent, extra):
+    args = [*ARGS, "--agent", agent, *TINY_TDE, *extra]
+    nsrl("train", *args, "--seeds", "3,4", "--out", tmp_path / "pack")
+    nsrl("train", *args, "--seed", 4, "--out", tmp_path / "alone")
+    assert rows(tmp_path / "pack" / "seed-4") == rows(tmp_path / "alone")
+    assert rows(tmp_path / "pack" / "seed-3") != rows(tmp_path / "pack" / "seed-4")
+    assert (tmp_path / "pack" / "seed-3" / "tde.pt").is_file()

@@ -5,6 +5,7 @@ Every agent nsrl ships is registered here, explicitly; a new one registers itsel
 """
 
 from collections.abc import Callable
+from dataclasses import replace
 
 from nsrl.agents.base import (
     AGENT_SECTIONS,
@@ -27,8 +28,8 @@ from nsrl.agents.base import (
 from nsrl.agents.baselines.lilac import LILACAgent, LILACConfig
 from nsrl.agents.baselines.recurrent import RecurrentConfig, RecurrentSACAgent
 from nsrl.agents.baselines.slac import SLACAgent, SLACConfig
-from nsrl.agents.sac import OracleAgent, SACAgent, SACConfig, SACPack, memory_per_seed
-from nsrl.agents.tde_ogd import OGDConfig, TDEAgent, TDEAgentConfig
+from nsrl.agents.sac import OracleAgent, SACAgent, SACConfig, SACPack, memory_per_seed, weights_per_seed
+from nsrl.agents.tde_ogd import OGDConfig, TDEAgent, TDEAgentConfig, ogd_optimizer
 
 _SAC = {"sac": SACConfig}
 _TDE = {"sac": SACConfig, "tde": TDEAgentConfig}
@@ -59,6 +60,34 @@ register_pack("oracle", _oracle_pack, _sac_memory(lambda spec: len(spec.hidden_n
 register_agent("tde-ogd", lambda b: TDEAgent(b, "tde-ogd", cyclegan=True, ogd=True), _TDE_OGD)
 register_agent("tde", lambda b: TDEAgent(b, "tde", cyclegan=True, ogd=False), _TDE)
 register_agent("te-ogd", lambda b: TDEAgent(b, "te-ogd", cyclegan=False, ogd=True), _TDE_OGD)
+
+
+def _tde_pack(name: str, cyclegan: bool, ogd: bool) -> Callable[[AgentBuild, list[int]], SACPack]:
+    """A pack of TDE agents: each seed fits (or loads) its own TDE, one after another, then the
+    seeds learn in one learner, with OGD's window per seed (PackOGD)."""
+    def factory(b: AgentBuild, seeds: list[int]) -> SACPack:
+        opt = (lambda n: ogd_optimizer(b.config.ogd, n)) if ogd else None
+        return SACPack(b.spec, b.config.sac, seeds, device=b.device, make_optimizer=opt,
+                       member=lambda seed, pack: TDEAgent(replace(b, seed=seed), name, cyclegan, ogd, pack))
+    return factory
+
+
+def _tde_memory(ogd: bool) -> Callable[[AgentBuild], dict[str, int]]:
+    """A TDE seed's bytes: SAC's on (s, v), and OGD's windows (actor's and critic's)."""
+    def memory(b: AgentBuild) -> dict[str, int]:
+        in_dim = b.spec.obs_dim + (b.config.tde.effective().fit.v_dim or len(b.spec.hidden_names))
+        sac = memory_per_seed(in_dim, b.spec.act_dim, b.config.sac, b.total_steps)
+        if not ogd:
+            return sac
+        width = 8 if b.config.ogd.dtype == "float64" else 4  # window rows, a scratch row, [g; pending]
+        rows = b.config.ogd.window + 3
+        weights = sum(weights_per_seed(in_dim, b.spec.act_dim, b.config.sac))
+        return {**sac, "ogd windows": rows * weights * width}
+    return memory
+
+
+for _name, _gan, _ogd in (("tde-ogd", True, True), ("tde", True, False), ("te-ogd", False, True)):
+    register_pack(_name, _tde_pack(_name, _gan, _ogd), _tde_memory(_ogd))
 register_agent("lilac", lambda b: LILACAgent(b.spec, b.config.sac, b.config.lilac, b.seed),
                {"sac": SACConfig, "lilac": LILACConfig})
 def _run_steps(b: AgentBuild) -> int:

@@ -218,6 +218,10 @@ class SACAgent(Agent):
         self.pack = pack
         self.member = 0 if pack is None else len(pack.agents)
         own = [torch.Generator().manual_seed(seed)]
+        if pack is not None and pack.learner is None:  # the first seed tells the input size
+            pack.learner = SACLearner(in_dim, spec.act_dim, cfg, pack.make_optimizer, seeds=len(pack.seeds),
+                                      generators=[torch.Generator().manual_seed(s) for s in pack.seeds],
+                                      device=pack.device)
         self.learner = pack.learner if pack is not None else SACLearner(
             in_dim, spec.act_dim, cfg, make_optimizer, seeds=1, generators=own, device=device)
         self.generator = self.learner.generators[self.member]
@@ -300,13 +304,16 @@ class SACAgent(Agent):
     def update(self) -> None:
         if self.pack is not None:
             return  # the pack steps all its seeds at once, after each of them has stepped its env
-        if not self.due():
-            return
-        for _ in range(self.cfg.updates_per_step):
-            self._stats = self.learner.update(self.buffer.sample(self.cfg.batch_size))
-            self.updates += 1
-            if not bool(torch.isfinite(self._stats).all()):
-                raise SeedFailed(not_finite(self._stats))
+        if self.due():
+            for _ in range(self.cfg.updates_per_step):
+                self._stats = self.learner.update(self.buffer.sample(self.cfg.batch_size))
+                self.updates += 1
+                if not bool(torch.isfinite(self._stats).all()):
+                    raise SeedFailed(not_finite(self._stats))
+        self.after_update()
+
+    def after_update(self) -> None:
+        """What the agent does once the step's gradient steps are taken (alone, or by its pack)."""
 
     def stats(self) -> dict[str, float]:
         if self._stats is None:
@@ -355,14 +362,20 @@ def buffer_capacity(cfg: SACConfig, total_steps: int | None) -> int:
     return cfg.buffer_size if total_steps is None else min(cfg.buffer_size, total_steps + 1)
 
 
-def memory_per_seed(in_dim: int, act_dim: int, cfg: SACConfig, total_steps: int | None) -> dict[str, int]:
-    """Bytes a seed of ``sac``/``oracle`` holds: its replay buffer (preallocated), and its networks
-    with their gradients, Adam moments and target critics."""
-    floats_per_transition = 2 * in_dim + act_dim + 2
+def weights_per_seed(in_dim: int, act_dim: int, cfg: SACConfig) -> tuple[int, int]:
+    """``(actor, twin critics)`` parameters of one seed."""
     dims = [in_dim, *cfg.hidden_sizes]
     actor = sum(a * b + b for a, b in zip(dims, [*cfg.hidden_sizes, 2 * act_dim], strict=True))
     critic_dims = [in_dim + act_dim, *cfg.hidden_sizes]
     critic = 2 * sum(a * b + b for a, b in zip(critic_dims, [*cfg.hidden_sizes, 1], strict=True))
+    return actor, critic
+
+
+def memory_per_seed(in_dim: int, act_dim: int, cfg: SACConfig, total_steps: int | None) -> dict[str, int]:
+    """Bytes a seed of ``sac``/``oracle`` holds: its replay buffer (preallocated), and its networks
+    with their gradients, Adam moments and target critics."""
+    floats_per_transition = 2 * in_dim + act_dim + 2
+    actor, critic = weights_per_seed(in_dim, act_dim, cfg)
     return {"replay buffer": 4 * floats_per_transition * buffer_capacity(cfg, total_steps),
             "networks": 4 * (4 * actor + 5 * critic)}  # actor: p, g, m, v; critic: those and a target
 
@@ -378,16 +391,22 @@ class SACPack:
 
     def __init__(self, spec: SpaceSpec, cfg: SACConfig, seeds: list[int],
                  context: Callable[[], Context] = NoContext, total_steps: int | None = None,
-                 device: str = "cpu") -> None:
+                 device: str = "cpu", member: Callable[[int, SACPack], SACAgent] | None = None,
+                 make_optimizer: Callable[[int], OptimizerFactory] | None = None) -> None:
+        """``member(seed, pack)`` builds a seed's agent (default: :class:`SACAgent` with a fresh
+        ``context()``); the first one built makes the pack's learner, its optimizers from
+        ``make_optimizer(seeds)`` (default Adam)."""
         if len(set(seeds)) != len(seeds):
             raise UsageError(f"a pack's seeds must differ, got {seeds}")
-        self.seeds, self.cfg = list(seeds), cfg
-        contexts = [context() for _ in seeds]
-        self.learner = SACLearner(spec.obs_dim + contexts[0].dim, spec.act_dim, cfg, seeds=len(seeds),
-                                  generators=[torch.Generator().manual_seed(s) for s in seeds], device=device)
+        self.seeds, self.cfg, self.device = list(seeds), cfg, device
+        self.remake_optimizer: Callable[[int], OptimizerFactory] = make_optimizer or (lambda n: adam)
+        self.make_optimizer = self.remake_optimizer(len(seeds))
+        self.learner: SACLearner | None = None
         self.agents: list[SACAgent] = []
-        for seed, ctx in zip(self.seeds, contexts, strict=True):
-            self.agents.append(SACAgent(spec, cfg, seed, ctx, pack=self, total_steps=total_steps))
+        build = member or (lambda seed, pack: SACAgent(spec, cfg, seed, context(), pack=pack,
+                                                       total_steps=total_steps))
+        for seed in self.seeds:
+            self.agents.append(build(seed, self))
 
     def update(self) -> list[tuple[Agent, str]]:
         """Every seed's gradient steps after its latest transition (the seeds step in lockstep,
@@ -412,6 +431,10 @@ class SACPack:
             failed = [(a, not_finite(a._stats)) for a, ok in zip(self.agents, finite, strict=True) if not ok]
             if failed:
                 break
+        gone = {id(a) for a, _ in failed}
+        for a in self.agents:
+            if id(a) not in gone:
+                a.after_update()
         return failed
 
     def drop(self, agent: Agent) -> None:
@@ -425,9 +448,10 @@ class SACPack:
             return
         states = [a.learner.seed_state(a.member) for a in keep]
         old = self.learner
+        self.seeds = [s for s, a in zip(self.seeds, self.agents, strict=True) if a is not agent]
         self.learner = SACLearner(old.actor.trunk.layers[0].weight.shape[1], old.actor.act_dim, self.cfg,
-                                  seeds=len(keep), generators=[torch.Generator() for _ in keep],
-                                  device=str(old.device))
+                                  self.remake_optimizer(len(keep)), seeds=len(keep),
+                                  generators=[torch.Generator() for _ in keep], device=str(old.device))
         for k, (a, state) in enumerate(zip(keep, states, strict=True)):
             self.learner.load_seed_state(k, state)
             a.learner, a.member, a.generator = self.learner, k, self.learner.generators[k]

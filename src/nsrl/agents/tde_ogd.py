@@ -30,7 +30,7 @@ from nsrl.agents.base import AgentBuild, Context
 from nsrl.agents.sac import OptimizerFactory, SACAgent, adam
 from nsrl.errors import UsageError
 from nsrl.optim.flat import FlatAdam
-from nsrl.optim.ogd import SlidingWindowOGD
+from nsrl.optim.ogd import PackOGD, SlidingWindowOGD
 from nsrl.rollout import Rollout
 from nsrl.tde import TDEConfig, TDEModel, fit_tde
 from nsrl.tde.data import collect_policy_task_data
@@ -137,13 +137,16 @@ class TDEAgentConfig:
         )
 
 
-def ogd_optimizer(cfg: OGDConfig) -> OptimizerFactory:
+def ogd_optimizer(cfg: OGDConfig, seeds: int | None = None) -> OptimizerFactory:
+    """OGD as ``cfg`` sets it, for one run or (``seeds``) a pack of that many seeds
+    (:class:`PackOGD`: a window per seed)."""
     def make(params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:
         base = FlatAdam if cfg.mode == "adam" else None
-        return SlidingWindowOGD(
-            params, window=cfg.window, lr=cfg.lr or lr, base=base, reorth=cfg.reorth,  # type: ignore[arg-type]
-            dtype=getattr(torch, cfg.dtype),
-        )
+        kwargs = dict(window=cfg.window, lr=cfg.lr or lr, base=base, reorth=cfg.reorth,
+                      dtype=getattr(torch, cfg.dtype))
+        if seeds is not None:
+            return PackOGD(params, seeds, **kwargs)  # type: ignore[arg-type]
+        return SlidingWindowOGD(params, **kwargs)  # type: ignore[arg-type]
 
     return make
 
@@ -228,7 +231,7 @@ def obtain_tde(b: AgentBuild, fit_cfg: TDEConfig, file: str) -> tuple[TDEModel, 
 class TDEAgent(SACAgent):
     """SAC on ``(s, v)`` with ``v`` from a TDE; optionally sliding-window OGD on its gradients."""
 
-    def __init__(self, b: AgentBuild, name: str, cyclegan: bool, ogd: bool) -> None:
+    def __init__(self, b: AgentBuild, name: str, cyclegan: bool, ogd: bool, pack: Any = None) -> None:
         if not b.spec.hidden_names:
             raise UsageError(
                 f"agent {name} infers a hidden parameter, and this env has none; give it one"
@@ -240,7 +243,8 @@ class TDEAgent(SACAgent):
         model, self.tde_report = obtain_tde(b, fit_cfg, tde_cfg.file)
         make_opt = ogd_optimizer(cfg.ogd) if ogd else adam
         context = TDEContext(model, tde_cfg.filter_window, tde_cfg.filter_reset_z)
-        super().__init__(b.spec, cfg.sac, b.seed, context=context, make_optimizer=make_opt)
+        super().__init__(b.spec, cfg.sac, b.seed, context=context, make_optimizer=make_opt, pack=pack,
+                         total_steps=b.total_steps)
         self.name = name  # type: ignore[misc]
         self.model = model
         self.tde_context = context
@@ -256,7 +260,7 @@ class TDEAgent(SACAgent):
         self._last: tuple[Any, ...] | None = None
         self._ogd = {net: opt for net, opt in (("actor", self.learner.actor_opt),
                                                 ("critic", self.learner.critic_opt))
-                     if isinstance(opt, SlidingWindowOGD)}
+                     if isinstance(opt, SlidingWindowOGD | PackOGD)}
 
     # -- refits on the agent's own policy (TDEAgentConfig.refit_at) ------------------------------
     def begin_episode(self, obs: np.ndarray, info: dict[str, Any]) -> None:
@@ -267,8 +271,7 @@ class TDEAgent(SACAgent):
         self._last = (self._obs, action, reward, next_obs)
         super().observe(action, reward, next_obs, terminated, truncated, info, learn)
 
-    def update(self) -> None:
-        super().update()
+    def after_update(self) -> None:
         k = len(self.refits)
         if k < len(self.refit_at) and self.env_steps >= self.refit_at[k]:
             self.refit()
@@ -339,7 +342,7 @@ class TDEAgent(SACAgent):
         norm OGD's projection removed over the updates since the last call."""
         out = super().stats()
         for net, opt in self._ogd.items():
-            mean = opt.pop_removed_mean()
+            mean = opt.pop_removed_mean(self.member) if isinstance(opt, PackOGD) else opt.pop_removed_mean()
             if mean is not None:
                 out[f"ogd/removed_frac_{net}"] = mean
         return out

@@ -38,8 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--steps", type=int, help="env steps of training (with --resume: a new, higher target)")
     t.add_argument("--seed", type=int)
     t.add_argument("--seeds", metavar="100-109|1,4,7",
-                   help="train one run per seed in this process, as one pack (agents sac, oracle); --out"
-                        " then holds a folder per seed, seed-N")
+                   help="train one run per seed in this process, as one pack (sac, oracle, the TDE"
+                        " agents); --out then holds a folder per seed, seed-N")
     t.add_argument("--out", type=Path, help="run folder to create")
     t.add_argument("--dynamics", help="task dynamics: low|high or a change probability")
     t.add_argument("--uncertainty", help="task uncertainty: low|mid|high or an autocorrelation")
@@ -89,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--address", help="a Ray cluster's address (--backend ray)")
     sw.add_argument("--pack", type=int, default=1, metavar="K",
                     help="train new runs that differ only in their seed K to a process, as one pack"
-                         " (sac, oracle; default 1: docs/performance.md#packs)")
+                         " (agents that pack: see nsrl train --seeds; default 1, docs/runs.md)")
 
     ag = sub.add_parser("aggregate", help="scores per group of runs with 95%% intervals; a tidy CSV")
     ag.add_argument("dir", type=Path,
@@ -189,8 +189,6 @@ def cmd_train(a: argparse.Namespace) -> int:
             raise UsageError("train --seeds needs --out DIR (a folder per seed goes into it)")
         seeds = parse_seeds(a.seeds)
         cfg = _train_config(a)
-        if a.tde is not None:
-            raise UsageError("--tde is for the TDE agents, which do not train in packs yet")
         folders = runner.start_pack(cfg, seeds, a.out, force=a.force)
         print(f"run folders: {', '.join(map(str, folders))}")
         return 0
