@@ -310,3 +310,16 @@ def test_tde_agents_pack_too_each_seed_with_its_own_tde_and_ogd_window(tmp_path,
     assert rows(tmp_path / "pack" / "seed-4") == rows(tmp_path / "alone")
     assert rows(tmp_path / "pack" / "seed-3") != rows(tmp_path / "pack" / "seed-4")
     assert (tmp_path / "pack" / "seed-3" / "tde.pt").is_file()
+
+
+def test_an_actor_saved_before_packs_loads_as_a_one_member_ensemble():
+    from nsrl.agents.networks import TanhGaussianActor
+    from nsrl.nn import mlp
+
+    old = mlp(5, 4, [16, 16])  # the trunk as it was saved: nn.Sequential of nn.Linear, (out, in)
+    state = {f"trunk.{k}": v for k, v in old.state_dict().items()}
+    actor = TanhGaussianActor(5, 2, [16, 16])
+    actor.load_state_dict(state)
+    x = torch.randn(7, 5)
+    mean, _ = actor.dist_params(x)
+    assert torch.allclose(mean, old(x).chunk(2, dim=-1)[0], atol=1e-6)

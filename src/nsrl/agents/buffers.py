@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -16,6 +17,15 @@ class Batch:
     rew_B: torch.Tensor
     next_obs_BO: torch.Tensor
     terminated_B: torch.Tensor  # 1.0 where s' is terminal (not merely truncated)
+
+    def map(self, fn: Callable[[torch.Tensor], torch.Tensor]) -> Batch:
+        """``fn`` applied to every field (e.g. ``t.unsqueeze(0)``: a one-seed batch with a seed axis)."""
+        return Batch(*(fn(getattr(self, f.name)) for f in fields(self)))
+
+    @staticmethod
+    def stack(batches: list[Batch]) -> Batch:
+        """Seeds' batches as one, the seeds on the first axis of every field."""
+        return Batch(*(torch.stack([getattr(b, f.name) for b in batches]) for f in fields(Batch)))
 
 
 class ReplayBuffer:

@@ -81,9 +81,7 @@ class SACLearner(SACCore):
         seed (``(K, 5)``) for a batch of ``(K, B, .)`` tensors, ``(5,)`` for a one-seed ``(B, .)``."""
         if not isinstance(self._step, FusedSACUpdate) or batch.obs_BO.dim() == 3:
             return self._step(batch)
-        one = Batch(*(t.unsqueeze(0) for t in (batch.obs_BO, batch.act_BA, batch.rew_B, batch.next_obs_BO,
-                                                batch.terminated_B)))
-        return self._step(one)[0]
+        return self._step(batch.map(lambda t: t.unsqueeze(0)))[0]
 
     def _update(self, batch: Batch) -> torch.Tensor:
         alpha = self.log_alpha.detach().exp()
@@ -217,14 +215,11 @@ class SACAgent(Agent):
         # In a pack of several the learner is the pack's and this agent is its seed ``member``.
         self.pack = pack
         self.member = 0 if pack is None else len(pack.agents)
-        own = [torch.Generator().manual_seed(seed)]
-        if pack is not None and pack.learner is None:  # the first seed tells the input size
-            pack.learner = SACLearner(in_dim, spec.act_dim, cfg, pack.make_optimizer, seeds=len(pack.seeds),
-                                      generators=[torch.Generator().manual_seed(s) for s in pack.seeds],
-                                      device=pack.device)
-        self.learner = pack.learner if pack is not None else SACLearner(
-            in_dim, spec.act_dim, cfg, make_optimizer, seeds=1, generators=own, device=device)
-        self.generator = self.learner.generators[self.member]
+        if pack is None:
+            self.learner = SACLearner(in_dim, spec.act_dim, cfg, make_optimizer, seeds=1,
+                                      generators=[torch.Generator().manual_seed(seed)], device=device)
+        else:
+            self.learner = pack.learner or pack.first_learner(in_dim, spec.act_dim)
         # A run stores at most one transition per step: a buffer one longer than the run never
         # wraps (not even its write position), so holding no more changes nothing but the memory.
         self.buffer = ReplayBuffer(buffer_capacity(cfg, total_steps), in_dim, spec.act_dim, seed,
@@ -242,6 +237,11 @@ class SACAgent(Agent):
         return np.concatenate([np.asarray(obs, dtype=np.float32).reshape(-1), ctx]).astype(
             np.float32, copy=False
         )
+
+    @property
+    def generator(self) -> torch.Generator | None:
+        """This seed's generator of acting and update noise (its learner's, for its place in it)."""
+        return self.learner.generators[self.member]
 
     def acting_copy(self) -> SACAgent:
         """An actor that acts exactly as this agent would now (the same networks, a fork of its
@@ -399,14 +399,23 @@ class SACPack:
         if len(set(seeds)) != len(seeds):
             raise UsageError(f"a pack's seeds must differ, got {seeds}")
         self.seeds, self.cfg, self.device = list(seeds), cfg, device
-        self.remake_optimizer: Callable[[int], OptimizerFactory] = make_optimizer or (lambda n: adam)
-        self.make_optimizer = self.remake_optimizer(len(seeds))
+        self.optimizer_for: Callable[[int], OptimizerFactory] = make_optimizer or (lambda n: adam)
         self.learner: SACLearner | None = None
         self.agents: list[SACAgent] = []
         build = member or (lambda seed, pack: SACAgent(spec, cfg, seed, context(), pack=pack,
                                                        total_steps=total_steps))
         for seed in self.seeds:
             self.agents.append(build(seed, self))
+
+    def first_learner(self, in_dim: int, act_dim: int) -> SACLearner:
+        """The pack's learner, made when its first seed's agent tells the input size."""
+        self.in_dim, self.act_dim = in_dim, act_dim
+        self.learner = self._learner([torch.Generator().manual_seed(s) for s in self.seeds])
+        return self.learner
+
+    def _learner(self, generators: list[torch.Generator]) -> SACLearner:
+        return SACLearner(self.in_dim, self.act_dim, self.cfg, self.optimizer_for(len(generators)),
+                          seeds=len(generators), generators=generators, device=self.device)
 
     def update(self) -> list[tuple[Agent, str]]:
         """Every seed's gradient steps after its latest transition (the seeds step in lockstep,
@@ -420,10 +429,7 @@ class SACPack:
         B = self.cfg.batch_size
         failed: list[tuple[Agent, str]] = []
         for _ in range(self.cfg.updates_per_step):
-            parts = [a.buffer.sample(B) for a in self.agents]
-            batch = Batch(*(torch.stack([getattr(p, f) for p in parts])
-                            for f in ("obs_BO", "act_BA", "rew_B", "next_obs_BO", "terminated_B")))
-            stats = self.learner.update(batch)
+            stats = self.learner.update(Batch.stack([a.buffer.sample(B) for a in self.agents]))
             for a, row in zip(self.agents, stats, strict=True):
                 a._stats = row
                 a.updates += 1
@@ -447,14 +453,11 @@ class SACPack:
             self.agents = []
             return
         states = [a.learner.seed_state(a.member) for a in keep]
-        old = self.learner
         self.seeds = [s for s, a in zip(self.seeds, self.agents, strict=True) if a is not agent]
-        self.learner = SACLearner(old.actor.trunk.layers[0].weight.shape[1], old.actor.act_dim, self.cfg,
-                                  self.remake_optimizer(len(keep)), seeds=len(keep),
-                                  generators=[torch.Generator() for _ in keep], device=str(old.device))
+        self.learner = self._learner([torch.Generator() for _ in keep])  # their states follow
         for k, (a, state) in enumerate(zip(keep, states, strict=True)):
             self.learner.load_seed_state(k, state)
-            a.learner, a.member, a.generator = self.learner, k, self.learner.generators[k]
+            a.learner, a.member = self.learner, k
         self.agents = keep
 
 

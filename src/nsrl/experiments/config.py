@@ -285,6 +285,13 @@ def read_settings(cfg: RunConfig) -> dict[str, Any]:
     return {k: v for k, v in to_dict(cfg).items() if k in keep}
 
 
+def seedless(cfg: RunConfig) -> str:
+    """What decides a run but its seed (runs with equal ``seedless`` can train as one pack)."""
+    other = copy.deepcopy(cfg)
+    other.train.seed = 0
+    return dump_config(other)
+
+
 def dump_config(cfg: RunConfig) -> str:
     """The TOML of ``read_settings(cfg)`` (loading the file gives the other sections' defaults back)."""
     return tomli_w.dumps(read_settings(cfg))

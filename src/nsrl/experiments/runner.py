@@ -10,6 +10,7 @@ mid-episode state, so a resumed run continues *exactly* as an uninterrupted one 
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import os
 import shutil
@@ -34,7 +35,7 @@ from nsrl.experiments.checkpoint import env_state, load_env_state, load_latest, 
 from nsrl.experiments.config import RunConfig, dump_config, load_config
 from nsrl.experiments.logger import MetricsCSV, TensorBoard
 from nsrl.experiments.run_folder import RUN_FILES, RunFolder
-from nsrl.progress import Display
+from nsrl.progress import Display, Task
 from nsrl.rollout import Rollout, evaluate
 
 EnvFactory = Callable[[], gym.Env]
@@ -244,7 +245,7 @@ class SeedLoop:
     """One run's part of the training loop: its rollout, its rows and logs, its evaluations and
     checkpoints. :func:`train_together` drives one per run (a single run, or each seed of a pack)."""
 
-    def __init__(self, run: Run, resume_state: dict[str, Any] | None, display: Display, name: str) -> None:
+    def __init__(self, run: Run, resume_state: dict[str, Any] | None, bar: Task) -> None:
         self.run, self.cfg, self.loop = run, run.cfg, run.loop
         self.ckpt_dir = run.out / "checkpoints"
         self.roll = Rollout(run.agent, run.env, explore=True, learn=True)
@@ -257,8 +258,7 @@ class SeedLoop:
             self.metrics = MetricsCSV(run.out / "metrics.csv", keep_rows=resume_state["csv_rows"])
         self.tb = TensorBoard(run.out / "tb", purge_step=self.loop.step if resume_state else None)
         self.t_start = time.perf_counter() - self.loop.wall
-        self._task = display.task(name, self.cfg.train.steps, completed=self.loop.step)
-        self.bar = self._task.__enter__()
+        self.bar = bar
         self.last_return = "-"
         self.over = False  # reached its steps, or failed
         self.failed = False
@@ -311,7 +311,6 @@ class SeedLoop:
             self.show()  # the last, partial interval
         self.metrics.close()
         self.tb.close()
-        self._task.__exit__(None, None, None)
 
 
 def train_together(runs: list[Run], resume_states: list[dict[str, Any] | None],
@@ -334,35 +333,42 @@ def train_together(runs: list[Run], resume_states: list[dict[str, Any] | None],
         if pack is not None:
             pack.drop(sl.run.agent)
 
-    try:
-        for run, state in zip(runs, resume_states, strict=True):
-            name = "train" if len(runs) == 1 else f"train seed {run.cfg.train.seed}"
-            loops.append(SeedLoop(run, state, display, name))
-        while True:
-            live = [sl for sl in loops if sl.running]
-            if not live:
-                break
-            stepped = []
-            for sl in live:
-                try:
-                    stepped.append((sl, sl.env_step()))
-                except Exception as e:  # the env, or a lone agent's update: this run's end, not the others'
-                    fail(sl, f"{type(e).__name__}: {e}" if not isinstance(e, SeedFailed) else str(e))
-            if pack is not None:
-                of = {id(sl.run.agent): sl for sl, _ in stepped}
-                for agent, why in pack.update():
-                    fail(of[id(agent)], why)
-            for sl, done in stepped:
-                if not sl.over:
-                    sl.after_step(done)
-        for sl in loops:
-            if not sl.failed:
-                sl.finish()
-    finally:
-        for sl in loops:
-            sl.close()
+    with contextlib.ExitStack() as bars:
+        try:
+            for run, state in zip(runs, resume_states, strict=True):
+                name = "train" if len(runs) == 1 else f"train seed {run.cfg.train.seed}"
+                completed = state["loop"]["step"] if state is not None else 0
+                bar = bars.enter_context(display.task(name, run.cfg.train.steps, completed=completed))
+                loops.append(SeedLoop(run, state, bar))
+            _steps(loops, pack, fail)
+            for sl in loops:
+                if not sl.failed:
+                    sl.finish()
+        finally:
+            for sl in loops:
+                sl.close()
     if failed:
         raise RunsFailed("; ".join(failed))
+
+
+def _steps(loops: list[SeedLoop], pack: Pack | None, fail: Callable[[SeedLoop, str], None]) -> None:
+    """Step every live run until none is left: env steps, the pack's update, the bookkeeping."""
+    while True:
+        live = [sl for sl in loops if sl.running]
+        if not live:
+            return
+        stepped = []
+        for sl in live:
+            try:
+                stepped.append((sl, sl.env_step()))
+            except Exception as e:  # the env, or a lone agent's update: this run's end, not the others'
+                fail(sl, str(e) if isinstance(e, SeedFailed) else f"{type(e).__name__}: {e}")
+        if pack is not None:
+            for agent, why in pack.update():
+                fail(next(sl for sl, _ in stepped if sl.run.agent is agent), why)
+        for sl, done in stepped:
+            if not sl.over:
+                sl.after_step(done)
 
 
 # -- entry points used by the CLI and the Python API ----------------------------------------------

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import copy
 import os
 import subprocess
 import sys
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 
+from nsrl.agents import PACKS
+from nsrl.experiments.config import seedless
 from nsrl.experiments.sweep.progress import Progress
 from nsrl.experiments.sweep.spec import SweepRun, status
 
@@ -58,18 +59,13 @@ def train_pack_once(runs: list[SweepRun]) -> tuple[int, str]:
 def packs(todo: list[SweepRun], k: int) -> list[list[SweepRun]]:
     """``todo`` as jobs: new runs of an agent that packs whose configs differ only in their seed go
     in packs of up to ``k``; every other run (one to resume, an agent that does not pack) alone."""
-    from nsrl.agents import PACKS
-    from nsrl.experiments.config import dump_config
-
     jobs: list[list[SweepRun]] = []
     groups: dict[str, list[SweepRun]] = {}
     for run in todo:
         if k <= 1 or status(run) != "new" or run.config.agent not in PACKS:
             jobs.append([run])
             continue
-        cfg = copy.deepcopy(run.config)
-        cfg.train.seed = 0
-        groups.setdefault(dump_config(cfg), []).append(run)
+        groups.setdefault(seedless(run.config), []).append(run)
     for group in groups.values():
         jobs += [group[i:i + k] for i in range(0, len(group), k)]
     return jobs

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from nsrl.errors import UsageError
-from nsrl.experiments.config import load_config, read_settings
+from nsrl.experiments.config import load_config, seedless
 from nsrl.experiments.runner import start_pack
 
 
@@ -17,13 +17,8 @@ def main(argv: list[str]) -> int:
         raise UsageError("pack_worker takes CONFIG OUT pairs")
     configs = [load_config(Path(c)) for c in argv[0::2]]
     folders = [Path(o) for o in argv[1::2]]
-    first = read_settings(configs[0])
-    first["train"]["seed"] = 0
-    for cfg in configs[1:]:
-        other = read_settings(cfg)
-        other["train"]["seed"] = 0
-        if other != first:
-            raise UsageError("a pack's runs must differ only in train.seed")
+    if len({seedless(cfg) for cfg in configs}) != 1:
+        raise UsageError("a pack's runs must differ only in train.seed")
     start_pack(configs[0], [c.train.seed for c in configs], folders[0].parent, folders=folders)
     return 0
 

@@ -3,6 +3,7 @@ finished run, or a live bar on a terminal, with failures printed above it."""
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from typing import Any
 
@@ -23,13 +24,14 @@ class Progress:
         self._task: Any = None
 
     def __enter__(self) -> Progress:
-        self._cm = self.display.task("sweep", self.total, completed=self.done, unit="runs")
-        self._task = self._cm.__enter__()
+        self._stack = contextlib.ExitStack()
+        self._task = self._stack.enter_context(self.display.task("sweep", self.total, completed=self.done,
+                                                                 unit="runs"))
         self._task.info = self.detail()
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        self._cm.__exit__(*exc)
+        self._stack.close()
 
     @property
     def left(self) -> int:
