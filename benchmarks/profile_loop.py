@@ -38,7 +38,7 @@ def main() -> None:
                          "<built-in method torch.addmm>", "<built-in method torch.mm>"))
     print(f"{args.steps} steps, {total:.2f} s; matmuls (baddbmm, bmm, addmm, mm): {mm:.2f} s = "
           f"{mm / total:.0%} of the time")
-    stats.sort_stats("tottime").print_stats(args.top)
+    stats.strip_dirs().sort_stats("tottime").print_stats(args.top)  # no machine paths
 
 
 if __name__ == "__main__":
