@@ -7,6 +7,7 @@ without packs.
 
     python benchmarks/packs.py                                   # sac on Nav2D and Pendulum
     python benchmarks/packs.py --packs 1 2 5 10 --steps 3000
+    python benchmarks/packs.py --envs nav2d --agent tde-ogd --set tde.fit.ae_steps=500  # a smaller fit
 """
 
 from __future__ import annotations
@@ -44,13 +45,17 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--learning-starts", type=int, default=500)
     ap.add_argument("--singles", type=int, default=2, help="single runs timed (their mean)")
+    ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="config overrides for every run (e.g. a smaller TDE fit)")
     args = ap.parse_args()
     print(f"cpu: {hardware.cpu_model()} | agent {args.agent} | {args.steps} steps, learning from step "
-          f"{args.learning_starts} | 1 thread per process | SAC defaults otherwise")
+          f"{args.learning_starts} | 1 thread per process | SAC defaults otherwise"
+          + (f" | {' '.join(args.set)}" if args.set else ""))
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.envs:
             common = [*ENVS[name], "--agent", args.agent, "--steps", str(args.steps),
-                      "--set", f"sac.learning_starts={args.learning_starts}"]
+                      "--set", f"sac.learning_starts={args.learning_starts}",
+                      *(a for kv in args.set for a in ("--set", kv))]
             single = statistics.fmean(seconds([*common, "--seed", str(s)], Path(tmp) / f"{name}-s{s}")
                                       for s in range(args.singles))
             print(f"{name}: a single run {single:.1f} s ({args.steps / single:.0f} env steps/s)")

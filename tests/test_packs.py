@@ -1,5 +1,11 @@
 """Packs: K seeds' SAC learners stacked into one, each seed's numbers its own. A seed's weights
-and statistics are the same, bit for bit, in a pack of one and in a pack of several."""
+and statistics are the same, bit for bit, in a pack of one and in a pack of ten."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import gymnasium as gym
 import pytest
@@ -20,7 +26,7 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
-SEEDS = [3, 11, 4, 25]
+SEEDS = [3, 11, 4, 25, 8, 0, 19, 7, 30, 2]  # a pack of ten
 
 
 def gens(seeds):
@@ -46,7 +52,7 @@ def member(learner: SACLearner, k: int) -> list[torch.Tensor]:
     return [*out, learner.log_alpha.reshape(-1)[k]]
 
 
-def test_a_seed_learns_the_same_in_a_pack_of_one_and_a_pack_of_four():
+def test_a_seed_learns_the_same_in_a_pack_of_one_and_a_pack_of_ten():
     pack = SACLearner(5, 2, CFG, seeds=len(SEEDS), generators=gens(SEEDS))
     alone = {s: SACLearner(5, 2, CFG, seeds=1, generators=gens([s])) for s in SEEDS}
     for k, s in enumerate(SEEDS):  # the same initial weights
@@ -144,16 +150,30 @@ def test_each_seed_of_a_pack_writes_what_its_single_run_writes(tmp_path, agent):
     assert nsrl("eval", tmp_path / "pack" / "seed-6", "--episodes", 1).returncode == 0
 
 
-def test_an_interrupted_pack_resumes_every_seed_exactly(tmp_path):
-    out = tmp_path / "pack"
-    nsrl("train", *ARGS, "--agent", "sac", "--seeds", "1,2", "--out", out)
-    before = {s: rows(out / f"seed-{s}") for s in (1, 2)}
-    for s in (1, 2):  # as if killed after the checkpoint at 400 (two are kept): rows to cut
-        for ckpt in list_checkpoints(out / f"seed-{s}" / "checkpoints")[1:]:
-            ckpt.unlink()
-    p = nsrl("train", "--resume", out)
-    assert "resuming the pack" in p.stderr and "at step 400 of 600" in p.stderr
-    assert {s: rows(out / f"seed-{s}") for s in (1, 2)} == before
+def test_a_killed_pack_resumes_every_seed_exactly(tmp_path):
+    """SIGKILL a pack's process past its seeds' first checkpoints; the resumed seeds' rows equal
+    those of a pack that was never interrupted."""
+    args = [*PENDULUM, "--agent", "sac", "--steps", 1200, "--checkpoint-every", 300, "--eval-every", 0,
+            "--dynamics", "high", *FAST, "--seeds", "1,2"]
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    nsrl("train", *args, "--out", whole)
+    cmd = [sys.executable, "-m", "nsrl.cli", "train", *map(str, args), "--out", str(killed)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not all(
+                list_checkpoints(killed / f"seed-{s}" / "checkpoints") for s in (1, 2)):
+            time.sleep(0.05)
+        time.sleep(0.3)  # on past the checkpoints: rows that the resume must cut
+        assert proc.poll() is None, "the pack finished before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    assert all(len(rows(killed / f"seed-{s}")) < len(rows(whole / f"seed-{s}")) for s in (1, 2))
+    p = nsrl("train", "--resume", killed)
+    assert "resuming the pack" in p.stderr and "at step" in p.stderr
+    for s in (1, 2):
+        assert rows(killed / f"seed-{s}") == rows(whole / f"seed-{s}")
 
 
 @pytest.mark.parametrize("args, message", [

@@ -287,3 +287,31 @@ def test_a_reproduce_folder_names_the_shipped_sweep_files_wherever_nsrl_is_insta
         assert configs_id(linked) == SHIPPED
     (tmp_path / "mine").mkdir()
     assert configs_id(tmp_path / "mine") == str((tmp_path / "mine").resolve())
+
+
+def test_agents_trains_only_their_runs_now_seed_by_seed_and_the_rest_later(tmp_path, monkeypatch, capsys):
+    """``--agents sac,oracle``: the bounds first. Their runs train seed by seed (so a campaign stopped
+    anywhere holds whole seeds of each group); a figure waits for all its runs."""
+    import nsrl.experiments.sweep.local as sweep_local
+
+    out = tmp_path / "rep"
+    trained = []
+
+    def fake_train(run):
+        trained.append((run.config.train.seed, run.config.agent))
+        fake_finished_runs([run], lambda r: 1.0 + r.config.train.seed)
+        return 0, ""
+
+    monkeypatch.setattr(sweep_local, "train_once", fake_train)
+    reproduce(["fig8"], "smoke", out, workers=1, agents=["sac", "oracle"], echo=lambda line: None)
+    cells = len(plan(["fig8"], "smoke", out)["fig8"]["drone"]) // len(
+        {r.config.agent for r in plan(["fig8"], "smoke", out)["fig8"]["drone"]})
+    assert {a for _, a in trained} == {"sac", "oracle"} and len(trained) == 2 * cells
+    assert [s for s, _ in trained] == sorted(s for s, _ in trained)  # seed by seed
+    assert not (out / "fig8.md").exists()  # lilac's and tde-ogd's runs are still to come
+    trained.clear()
+    reproduce(["fig8"], "smoke", out, workers=1, echo=lambda line: None)
+    assert "sac" not in {a for _, a in trained} and (out / "fig8.md").is_file()
+    assert main(["reproduce", "fig8", "--budget", "smoke", "--out", str(out), "--agents", "sac,bogus"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--agents sac,bogus: bogus not among these figures' agents" in err and len(err.splitlines()) == 1

@@ -92,6 +92,19 @@ def test_a_sweep_file_may_name_a_base_config_and_override_it_table_by_table(tmp_
         assert p.returncode == 2 and message in p.stderr and len(p.stderr.splitlines()) == 1
 
 
+def test_several_grid_tables_give_the_union_of_their_runs(tmp_path):
+    """E.g. every agent at ten seeds, and a costly one at five: ``[[grid]]`` tables over the same keys."""
+    path = tmp_path / "s.toml"
+    path.write_text(BASE + '[[grid]]\nagent = ["sac", "oracle"]\n"train.seed" = [0, 1, 2]\n'
+                    '[[grid]]\nagent = ["lilac", "sac"]\n"train.seed" = [0]\n')
+    runs = expand(path, tmp_path / "out")
+    assert [r.name for r in runs] == [f"agent-{a}_seed-{s}" for a in ("sac", "oracle") for s in (0, 1, 2)] \
+        + ["agent-lilac_seed-0"]  # sac at seed 0 is in both: one run
+    path.write_text(BASE + '[[grid]]\nagent = ["sac"]\n[[grid]]\n"train.seed" = [0]\n')
+    p = nsrl("sweep", path, "--out", tmp_path / "out", check=False)
+    assert p.returncode == 2 and "must name the same keys" in p.stderr and len(p.stderr.splitlines()) == 1
+
+
 def test_no_grid_and_bad_options(tmp_path):
     (tmp_path / "plain.toml").write_text(BASE)
     with pytest.raises(UsageError, match=r"needs a \[grid\] table"):

@@ -109,6 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--address", help="a Ray cluster's address (--backend ray)")
     rp.add_argument("--pack", type=int, default=1, metavar="K", help="as nsrl sweep --pack")
     rp.add_argument("--configs", type=Path, help="a folder of sweep files in place of configs/paper")
+    rp.add_argument("--agents", metavar="A,B", help="train only these agents' runs now (e.g. sac,oracle:"
+                    " the bounds first); the figures are written once all their runs are done")
     rp.add_argument("--dry-run", action="store_true", help="say what would run, run and write nothing")
 
     pl = sub.add_parser("plot", help="learning curves of runs")
@@ -275,13 +277,15 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
     from nsrl.experiments.provenance import portable_argv
     from nsrl.experiments.reproduce import CONFIG_DIR, describe, reproduce
 
+    agents = None if a.agents is None else [x for x in a.agents.split(",") if x]
     if a.dry_run:  # without --out, as if into a new folder
-        print("\n".join(describe(a.figures, a.budget, a.out or Path("OUT"), a.configs or CONFIG_DIR)))
+        print("\n".join(describe(a.figures, a.budget, a.out or Path("OUT"), a.configs or CONFIG_DIR,
+                                  agents)))
         return 0
     if a.out is None:
         raise UsageError("reproduce needs --out DIR (or --dry-run)")
     result = reproduce(a.figures, a.budget, a.out, backend=a.backend, workers=a.workers, address=a.address,
-                       pack=a.pack,
+                       pack=a.pack, agents=agents,
                        config_dir=a.configs or CONFIG_DIR, echo=_echo(),
                        live=sys.stdout.isatty(), command=shlex.join(portable_argv(["nsrl", *a.argv])))
     return 1 if result["failed"] else 0

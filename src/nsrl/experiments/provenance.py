@@ -1,6 +1,7 @@
-"""Where a run's numbers came from: one JSON line per start or resume in ``provenance.jsonl``.
+"""Where a run's numbers came from: one JSON line per start, resume or end in ``provenance.jsonl``.
 
-Each line records the event (``start``, ``resume``), the UTC time, the git commit of the nsrl source
+Each line records the event (``start``, ``resume``, ``end``: the run reached its step target,
+with that ``step`` and its ``wall_s``), the UTC time, the git commit of the nsrl source
 that ran (and whether its tracked files had uncommitted changes), the nsrl, torch, numpy, gymnasium
 and Python versions, the host, the command line, and what the run computes in: the CPU model, whether
 oneDNN's bf16 matmuls really run on it, torch's ``matmul_precision`` and the agent's own choice
@@ -85,9 +86,10 @@ def git_sha(short: bool = True) -> str | None:
     return _git("rev-parse", *(["--short"] if short else []), "HEAD")
 
 
-def provenance(event: str, numerics: dict[str, Any] | None = None) -> dict[str, Any]:
+def provenance(event: str, numerics: dict[str, Any] | None = None, **fields: Any) -> dict[str, Any]:
     """The record for ``event`` (see the module docstring); ``numerics`` is the run's own part
-    of what it computes in, recorded beside the CPU's (:func:`nsrl.hardware.numerics`)."""
+    of what it computes in, recorded beside the CPU's (:func:`nsrl.hardware.numerics`);
+    ``fields`` are the event's own (an ``end``'s step and wall time)."""
     status = _git("status", "--porcelain", "--untracked-files=no")
     return {
         "event": event,
@@ -102,13 +104,21 @@ def provenance(event: str, numerics: dict[str, Any] | None = None) -> dict[str, 
         "host": platform.node(),
         "argv": portable_argv(sys.argv),
         "numerics": {**hardware.numerics(), **(numerics or {})},
+        **fields,
     }
 
 
-def record(out: Path, event: str, numerics: dict[str, Any] | None = None) -> None:
+def record(out: Path, event: str, numerics: dict[str, Any] | None = None, **fields: Any) -> None:
     """Append the record for ``event`` to ``out/provenance.jsonl``."""
     with open(out / PROVENANCE_FILE, "a") as f:
-        f.write(json.dumps(provenance(event, numerics)) + "\n")
+        f.write(json.dumps(provenance(event, numerics, **fields)) + "\n")
+
+
+def finished_step(out: Path) -> int | None:
+    """The step of the run's newest ``end`` record (its final checkpoint's step), ``None`` if it
+    never finished."""
+    ends = [r["step"] for r in read(out) if r.get("event") == "end" and "step" in r]
+    return int(ends[-1]) if ends else None
 
 
 def read(out: Path) -> list[dict[str, Any]]:

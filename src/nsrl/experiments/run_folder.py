@@ -3,9 +3,10 @@
 The runner, the sweep, ``nsrl aggregate`` and ``nsrl reproduce`` all ask :class:`RunFolder`:
 
 - ``new``: the folder holds none of a run's files;
-- ``done``: its newest checkpoint is at (or past) the step target; or it holds a run's record
-  copied elsewhere (``metrics.csv`` with neither ``checkpoints/`` nor ``provenance.jsonl``, as the
-  folders under ``results/`` do);
+- ``done``: its newest checkpoint is at (or past) the step target; or, its checkpoints deleted
+  (to save disk, or the folder kept without them), its provenance's ``end`` record is; or it
+  holds a run's record copied elsewhere (``metrics.csv`` with neither ``checkpoints/`` nor
+  ``provenance.jsonl``, as some folders under ``results/`` do);
 - ``partial``: anything else (started, resumable).
 """
 
@@ -45,6 +46,12 @@ class RunFolder:
         if not self.holds_run():
             return "new"
         step = self.latest_step()
+        if step is None:
+            step = provenance.finished_step(self.path)
         if (step is not None and step >= steps) or self.is_copied_record():
             return "done"
         return "partial"
+
+    def kept_without_checkpoints(self) -> bool:
+        """A finished run whose checkpoints are gone: its rows are final, it cannot go on."""
+        return self.latest_step() is None and provenance.finished_step(self.path) is not None

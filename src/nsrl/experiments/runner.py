@@ -305,6 +305,7 @@ class SeedLoop:
     def finish(self) -> None:
         self.loop.wall = time.perf_counter() - self.t_start
         self.run._checkpoint(self.ckpt_dir, self.metrics.rows, finished=True)
+        provenance.record(self.run.out, "end", step=self.loop.step, wall_s=round(self.loop.wall, 1))
 
     def close(self) -> None:
         if self.loop.step % self.cfg.train.log_every:
@@ -519,6 +520,15 @@ def resume(out: Path, make: EnvFactory | None = None, steps: int | None = None) 
         if steps < cfg.train.steps:
             raise UsageError(f"--steps {steps} is below the run's {cfg.train.steps}; it can only grow")
         cfg.train.steps = steps
+    folder = RunFolder(out)
+    if folder.kept_without_checkpoints():  # finished, its checkpoints deleted: nothing to go on from
+        done = provenance.finished_step(out)
+        if done is not None and done >= cfg.train.steps:
+            say(f"{out} is already done ({done} of {cfg.train.steps} steps; its checkpoints are gone,"
+                " so it cannot be extended)")
+            return out
+        raise UsageError(f"{out} finished at step {done} and its checkpoints are gone: it cannot be"
+                         " extended (train a new run)")
     state = load_latest(out / "checkpoints")
     if state is not None and state["loop"]["step"] >= cfg.train.steps:
         say(f"{out} is already done ({state['loop']['step']} of {cfg.train.steps} steps); "

@@ -40,6 +40,7 @@ from nsrl.experiments.reproduce.plan import (
     check_budget,
     configs_id,
     describe,
+    only_agents,
     parse_figures,
     plan,
     sweep_file,
@@ -53,10 +54,12 @@ __all__ = ["BUDGETS", "CONFIG_DIR", "FIGURES", "Claim", "Contrast", "Figure", "R
 
 def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", workers: int | None = None,
               address: str | None = None, config_dir: Path = CONFIG_DIR, echo: Any = print,
-              live: bool = False, command: str | None = None, pack: int = 1) -> dict[str, Any]:
+              live: bool = False, command: str | None = None, pack: int = 1,
+              agents: list[str] | None = None) -> dict[str, Any]:
     """Train (or go on with) every run the figures need, then write each figure's PNG, CSV and MD
     (each as soon as all its runs have ended). ``command``: how it was called, for the pages;
-    ``pack``: seeds of a run trained up to that many to a process (``nsrl sweep --pack``)."""
+    ``pack``: seeds of a run trained up to that many to a process (``nsrl sweep --pack``);
+    ``agents``: train only these agents' runs now (the bounds first, say), the rest later."""
     figs = parse_figures(names)
     check_backend(backend, workers, address, pack)
     layout = plan(figs, budget, out, config_dir)
@@ -67,6 +70,17 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
             for r in runs:
                 check_unchanged(r)
                 unique.setdefault(r.out, r)
+    # Figure by figure (each is written as soon as its runs end), and within one seed by seed (grid
+    # order within a seed): a campaign stopped anywhere holds whole seeds of a figure's groups, so
+    # its contrasts can be paired by seed.
+    first = {out: i for i, out in enumerate(unique)}
+    figure_of = {}
+    for k, panels in enumerate(layout.values()):
+        for runs in panels.values():
+            for r in runs:
+                figure_of.setdefault(r.out, k)
+    unique = dict(sorted(only_agents(unique, agents).items(),
+                         key=lambda kv: (figure_of[kv[0]], kv[1].config.train.seed, first[kv[0]])))
     for fig, panels in layout.items():
         for panel, runs in panels.items():
             path = sweep_file(config_dir, budget, fig, panel)

@@ -100,21 +100,38 @@ def check_budget(out: Path, budget: str, config_dir: Path) -> None:
                          " another --out")
 
 
-def describe(names: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR) -> list[str]:
+def only_agents(runs: dict[Path, SweepRun], agents: list[str] | None) -> dict[Path, SweepRun]:
+    """The runs of ``agents`` (``None``: all); a one-line error for an agent the figures lack."""
+    if agents is None:
+        return runs
+    known = sorted({r.config.agent for r in runs.values()})
+    unknown = [a for a in agents if a not in known]
+    if unknown or not agents:
+        raise UsageError(f"--agents {','.join(agents)}: {', '.join(unknown) or 'none given'} not among"
+                         f" these figures' agents ({', '.join(known)})")
+    return {k: r for k, r in runs.items() if r.config.agent in agents}
+
+
+def describe(names: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR,
+             agents: list[str] | None = None) -> list[str]:
     """What ``reproduce`` would run, without running or writing anything (``--dry-run``)."""
     layout = plan(parse_figures(names), budget, out, config_dir)
     check_budget(out, budget, config_dir)
     lines, unique = [], {}
     for fig, panels in layout.items():
         for panel, runs in panels.items():
-            agents = sorted({r.config.agent for r in runs})
+            kinds = sorted({r.config.agent for r in runs})
             steps = sorted({r.config.train.steps for r in runs})
             done = sum(status(r) == "done" for r in runs)
             lines.append(f"{fig} {panel}: {len(runs)} runs ({done} done), {', '.join(map(str, steps))} steps,"
-                         f" agents {', '.join(agents)} ({sweep_file(config_dir, budget, fig, panel)})")
+                         f" agents {', '.join(kinds)} ({sweep_file(config_dir, budget, fig, panel)})")
             unique.update({r.out: r for r in runs})
     todo = sum(status(r) != "done" for r in unique.values())
     lines.append(f"{len(unique)} distinct runs (figures share some), {todo} to train, under {out / 'runs'}")
+    if agents is not None:
+        now = only_agents(unique, agents)
+        lines.append(f"--agents {','.join(agents)}: {sum(status(r) != 'done' for r in now.values())} of them"
+                     " to train now (the figures are written once all their runs are done)")
     return lines
 
 

@@ -1,4 +1,5 @@
-"""A sweep file: a run config plus a ``[grid]`` table; its runs, their folders and records."""
+"""A sweep file: a run config plus a ``[grid]`` table (or several ``[[grid]]`` tables, whose runs
+are the union of their products); its runs, their folders and records."""
 
 from __future__ import annotations
 
@@ -58,11 +59,16 @@ def merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def read_sweep(path: Path) -> tuple[dict[str, Any], dict[str, list[Any]]]:
+Grid = dict[str, list[Any]]
+
+
+def read_sweep(path: Path) -> tuple[dict[str, Any], Grid | list[Grid]]:
     """``(base config data, grid)`` of a sweep file; one-line errors for a bad file or grid.
 
     ``base = "../run.toml"`` (relative to the sweep file) names a run config to start from; the sweep
-    file's own keys then override it, table by table."""
+    file's own keys then override it, table by table. The grid is one table, or a list of tables
+    (``[[grid]]``) over the same keys: the runs of each, together (a run two of them give is one
+    run)."""
     data = read_toml(path, "sweep file")
     if "base" in data:
         name = data.pop("base")
@@ -74,14 +80,30 @@ def read_sweep(path: Path) -> tuple[dict[str, Any], dict[str, list[Any]]]:
             raise UsageError(f"{base_path}: a sweep's base must be a run config, not a sweep file")
         data = merged(base, data)
     grid = data.pop("grid", None)
-    if not isinstance(grid, dict) or not grid:
-        raise UsageError(f"{path}: a sweep needs a [grid] table of config paths and lists of values")
-    for key, values in grid.items():
-        if not isinstance(values, list):
-            raise UsageError(f"{path}: grid key {key!r} must be a list of values, got {values!r}")
-        if not values:
-            raise UsageError(f"{path}: grid key {key!r} has an empty list")
+    for table in grid if isinstance(grid, list) and grid else [grid]:
+        if not isinstance(table, dict) or not table:
+            raise UsageError(f"{path}: a sweep needs a [grid] table of config paths and lists of values"
+                             " (or several [[grid]] tables)")
+        for key, values in table.items():
+            if not isinstance(values, list):
+                raise UsageError(f"{path}: grid key {key!r} must be a list of values, got {values!r}")
+            if not values:
+                raise UsageError(f"{path}: grid key {key!r} has an empty list")
+        if list(table) != list(grid[0] if isinstance(grid, list) else grid):
+            raise UsageError(f"{path}: every [[grid]] table must name the same keys in the same order"
+                             f" ({', '.join(grid[0])}), got {', '.join(table)}")
     return data, grid
+
+
+def combinations(grid: Grid | list[Grid]) -> list[dict[str, Any]]:
+    """The grid's runs' values, in order (each table's product, one after another; repeats once)."""
+    out: list[dict[str, Any]] = []
+    for table in grid if isinstance(grid, list) else [grid]:
+        for combo in itertools.product(*table.values()):
+            values = dict(zip(table, combo, strict=True))
+            if values not in out:
+                out.append(values)
+    return out
 
 
 def run_name(values: dict[str, Any]) -> str:
@@ -100,10 +122,8 @@ def expand(path: Path, out: Path) -> list[SweepRun]:
     base, grid = read_sweep(path)
     template = to_dict(RunConfig(), keep_none=True)
     template["agent"] = ""
-    keys = list(grid)
     runs = []
-    for combo in itertools.product(*(grid[k] for k in keys)):
-        values = dict(zip(keys, combo, strict=True))
+    for values in combinations(grid):
         data = copy.deepcopy(base)
         for key, value in values.items():
             set_dotted(data, key, value, f"grid key {key!r}", template)
