@@ -39,7 +39,7 @@ from nsrl.tde.losses import (
     variance_floor,
 )
 from nsrl.tde.networks import Decoder, Discriminator, Encoder, Generator, Normalizer
-from nsrl.tde.probe import crossfit_predictions, ols_r2, r2_score, task_bootstrap_r2
+from nsrl.tde.probe import crossfit_knn, crossfit_predictions, ols_r2, r2_score, task_bootstrap_r2
 from nsrl.tde.quality import fit_quality, task_share
 
 
@@ -435,6 +435,7 @@ def test_toy_decomposition_identifies_v(toy_fit) -> None:
     # interval over task resamples.
     other = probe(model, drift_env(), tasks=40, transitions=50, seed=2)
     assert abs(other["r2_v"] - result["r2_v"]) < 0.05, (result, other)
+    assert result["r2_v_knn"] > 0.8, result  # v that is linear in the value: the non-linear probe agrees
     lo, hi = result["r2_v_ci95"]
     assert lo <= result["r2_v"] <= hi
 
@@ -573,3 +574,22 @@ def test_encoder_v_alone_equals_the_full_encoder(split: bool) -> None:
     enc = Encoder(7, u_dim=3, v_dim=2, layers=(8,), split=split)
     x = torch.randn(5, 7)
     assert torch.equal(enc.v(x), enc(x)[1])
+
+
+def test_the_knn_probe_reads_a_bent_code_the_linear_probe_misses_out_of_fold() -> None:
+    """A code that holds the value but bent (here along most of a circle) scores low linearly and
+    high with the nearest-neighbour probe; a code with no value scores about 0 with both."""
+    rng = np.random.default_rng(0)
+    y_NMH = np.repeat(rng.uniform(-1, 1, size=(100, 1, 1)), 20, axis=1)
+    noise = 0.03 * rng.normal(size=(100, 20, 2))
+    bent = np.concatenate([np.cos(3 * y_NMH), np.sin(3 * y_NMH)], axis=-1) + noise
+    flat = (-1, 1)
+    r2 = {name: r2_score(y_NMH.reshape(flat), f(z, y_NMH, 5).reshape(flat))[0]
+          for name, f in (("linear", crossfit_predictions), ("knn", crossfit_knn))
+          for z in [bent]}
+    assert r2["knn"] > 0.95 and r2["linear"] < 0.7, r2
+    empty = rng.normal(size=(100, 20, 2))
+    assert abs(r2_score(y_NMH.reshape(flat), crossfit_knn(empty, y_NMH, 5).reshape(flat))[0]) < 0.15
+    y2 = y_NMH.copy()
+    y2[0] += 5.0  # out of fold: task 0's prediction does not use task 0's values
+    np.testing.assert_allclose(crossfit_knn(bent, y2, 5)[0], crossfit_knn(bent, y_NMH, 5)[0])

@@ -1,4 +1,5 @@
-"""How much of the true hidden parameter a fitted TDE's ``v`` (and ``u``) carries: a linear probe.
+"""How much of the true hidden parameter a fitted TDE's ``v`` (and ``u``) carries: a linear probe
+(and, beside it, a nearest-neighbour one).
 
 Fresh fixed tasks (drawn with a seed of their own, so not the fitting tasks) give random-policy
 transitions; each transition is encoded to ``(u, v)``. An ordinary least-squares map with
@@ -104,6 +105,31 @@ def crossfit_predictions(
     return pred
 
 
+def crossfit_knn(
+    z_NMZ: np.ndarray, y_NMH: np.ndarray, folds: int, k: int = 50,
+) -> np.ndarray:
+    """Out-of-fold k-nearest-neighbour predictions of ``y`` from ``z``, folds of whole tasks as in
+    :func:`crossfit_predictions`: the mean ``y`` of the ``k`` nearest transitions of the other
+    folds, ``z`` scaled per dimension by the training folds' spread. A non-linear probe: it reads
+    any smooth map from ``z`` to ``y``, so a high score with a low linear one means ``v`` holds the
+    hidden value bent."""
+    from scipy.spatial import cKDTree
+
+    n, m = z_NMZ.shape[:2]
+    pred = np.empty(y_NMH.shape, dtype=np.float64)
+    fold_N = np.arange(n) % folds
+    for f in range(folds):
+        test = fold_N == f
+        z_train = z_NMZ[~test].reshape(-1, z_NMZ.shape[-1])
+        y_train = y_NMH[~test].reshape(-1, y_NMH.shape[-1])
+        mu, sd = z_train.mean(axis=0), z_train.std(axis=0) + 1e-12
+        tree = cKDTree((z_train - mu) / sd)
+        _, idx = tree.query((z_NMZ[test].reshape(-1, z_NMZ.shape[-1]) - mu) / sd, k=min(k, len(z_train)))
+        idx = idx.reshape(len(idx), -1)
+        pred[test] = y_train[idx].mean(axis=1).reshape(-1, m, y_NMH.shape[-1])
+    return pred
+
+
 def task_bootstrap_r2(
     y_NMH: np.ndarray, pred_NMH: np.ndarray, rng: np.random.Generator, resamples: int = 1000
 ) -> np.ndarray:
@@ -169,8 +195,11 @@ def probe(
     Returns:
         ``r2_v``/``r2_u`` (mean over hidden dimensions) with ``r2_v_ci95``/``r2_u_ci95`` (95%
         percentile intervals over bootstrap resamples of whole tasks), ``r2_v_per_dim``/
-        ``r2_u_per_dim`` (by name), ``r2_v_task_mean`` (the same probe on each task's mean ``v``,
-        which shows how much is lost to per-transition noise), ``r2_s`` (the same probe on the
+        ``r2_u_per_dim`` (by name), ``r2_v_knn`` (the same cross-fit with a 50-nearest-neighbour
+        regression on ``v`` in place of least squares: a non-linear probe, so ``r2_v_knn`` well
+        above ``r2_v`` means ``v`` holds the hidden value, but bent), ``r2_v_task_mean`` (the same
+        probe on each task's mean ``v``, which shows how much is lost to per-transition noise),
+        ``r2_s`` (the same probe on the
         state ``s`` alone: how much the task shows in where the policy's states lie, which ``u``,
         holding ``s``, cannot avoid) and ``r2_u_beyond_s`` (what ``(s, u)`` reads beyond ``s``
         alone: the task in ``u`` that the state does not explain), ``hidden_names``, ``tasks``,
@@ -202,6 +231,7 @@ def probe(
     pred_v = crossfit_predictions(v_NMV, y_NMH, folds, lo, hi)
     pred_u = crossfit_predictions(u_NMU, y_NMH, folds, lo, hi)
     r2_v = r2_score(y_NMH.reshape(flat), pred_v.reshape(flat))
+    r2_v_knn = r2_score(y_NMH.reshape(flat), crossfit_knn(v_NMV, y_NMH, folds).reshape(flat))
     r2_u = r2_score(y_NMH.reshape(flat), pred_u.reshape(flat))
     # the state alone: u must hold s (paired transitions share it), so where the state's
     # distribution depends on the task, a linear read of u finds at least this much of it
@@ -240,6 +270,7 @@ def probe(
     return {
         **extra,
         "r2_v": float(r2_v.mean()), "r2_v_ci95": [float(x) for x in ci_v],
+        "r2_v_knn": float(r2_v_knn.mean()),
         "r2_u": float(r2_u.mean()), "r2_u_ci95": [float(x) for x in ci_u],
         "r2_v_per_dim": dict(zip(names, map(float, r2_v), strict=True)),
         "r2_u_per_dim": dict(zip(names, map(float, r2_u), strict=True)),

@@ -1,0 +1,239 @@
+"""Why does a TDE fit fail now and then, and can a criterion without true values catch it? (issue 26)
+
+For each fit seed: the fit's own collection and CycleGAN pairs (as ``nsrl tde fit --seed S``), then
+the auto-encoder ``--restarts R`` times from fresh initialisations on the same pairs (restart 0 is
+exactly the default fit). Each restart's model is probed against the true hidden values (linear
+and nearest-neighbour probes, two probe seeds) and scored by candidate criteria that need only task
+identity, on fresh fixed tasks of their own (``--check-tasks`` x ``--check-transitions``):
+
+- ``v_task_share``: the fit report's share of ``v``'s spread the task explains;
+- ``v_linear``: how well a linear map of a task's mean ``v`` predicts that task's mean (normalised)
+  transition, cross-fitted over tasks. Where the hidden value moves the transitions' means along a
+  line (a current or a wind adds to the motion), a ``v`` that is linear in the value does this well
+  and a bent ``v`` does not;
+- ``consensus``: how well each restart's ``v`` predicts the other restarts' ``v`` linearly (mean R^2
+  both ways), per transition, cross-fitted over tasks: restarts that hold the value linearly agree;
+- ``ae``, ``swap``: the reconstruction errors of the fit report.
+
+One JSON line per (fit seed, restart) in ``OUT/rows.jsonl`` (appended; a fit seed already there is
+skipped, so a killed study goes on), ``OUT/summary.md``, and the models in ``--models DIR``.
+
+    python studies/fit_restarts.py --env nsrl/Nav2D-v0 --fit-seeds 10 11 12 13 14 --restarts 3 \\
+        --out results/studies/fit_restarts/nav2d_build --models runs/fit_restarts
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from nsrl.cli.args import key_values
+from nsrl.envs import make_env
+from nsrl.errors import OneLineParser, UsageError, run_script
+from nsrl.experiments.provenance import git_sha
+from nsrl.progress import Display
+from nsrl.tde.autoencoder import train_autoencoder, within_task_std
+from nsrl.tde.config import TDEConfig
+from nsrl.tde.cyclegan import choose_pairs, paired_transitions
+from nsrl.tde.data import collect_task_data
+from nsrl.tde.fit import config_from_dict, new_model
+from nsrl.tde.loss_log import LossLog
+from nsrl.tde.networks import TDEModel
+from nsrl.tde.probe import crossfit_predictions, encode_all, probe
+from nsrl.tde.quality import fit_quality
+
+CHECK_SALT = 0xC4EC  # the criteria's fresh tasks differ from the fit's and the probe's
+
+
+def pooled_r2(y_NMY: np.ndarray, pred_NMY: np.ndarray) -> float:
+    """Share of ``y``'s total variance (all dims pooled) that ``pred`` explains."""
+    y, p = y_NMY.reshape(-1, y_NMY.shape[-1]), pred_NMY.reshape(-1, y_NMY.shape[-1])
+    return float(1.0 - ((y - p) ** 2).sum() / max(((y - y.mean(axis=0)) ** 2).sum(), 1e-12))
+
+
+def v_linear(model: TDEModel, tau_NMT: np.ndarray, folds: int = 5) -> float:
+    """Cross-fitted R^2 of each task's mean normalised transition from its mean ``v``."""
+    x = model.normalizer(torch.from_numpy(tau_NMT.reshape(-1, tau_NMT.shape[-1]))).detach().numpy()
+    _, v = encode_all(model, tau_NMT.reshape(-1, tau_NMT.shape[-1]))
+    n, m = tau_NMT.shape[:2]
+    x_N1X = x.reshape(n, m, -1).mean(axis=1, keepdims=True).astype(np.float64)
+    v_N1V = v.reshape(n, m, -1).mean(axis=1, keepdims=True)
+    return pooled_r2(x_N1X, crossfit_predictions(v_N1V, x_N1X, folds))
+
+
+def consensus(vs: list[np.ndarray], folds: int = 5) -> list[float]:
+    """For each restart: the mean over the others of the cross-fitted linear R^2 between their
+    ``v`` (both ways)."""
+    out = []
+    for a, va in enumerate(vs):
+        scores = [0.5 * (pooled_r2(vb, crossfit_predictions(va, vb, folds))
+                         + pooled_r2(va, crossfit_predictions(vb, va, folds)))
+                  for b, vb in enumerate(vs) if b != a]
+        out.append(float(np.mean(scores)) if scores else float("nan"))
+    return out
+
+
+def fit_seed(seed: int, cfg: TDEConfig, args: argparse.Namespace) -> list[dict[str, Any]]:
+    env = make_env(args.env, hidden=args.hidden or None)
+    bars = Display(enabled=False)
+    t0 = time.perf_counter()
+    models, seconds = [], []
+    with torch.random.fork_rng(devices=[]):  # restart 0: exactly fit_tde(env, cfg, seed)
+        torch.manual_seed(seed)
+        rng = np.random.default_rng([int(seed), 0xF17])
+        data = collect_task_data(env, cfg.tasks, cfg.transitions, seed, switch_prob=cfg.task_switch_prob)
+        env.set_task(None)
+        first = new_model(data, cfg)
+        with torch.no_grad():
+            x_NMT = first.normalizer(torch.from_numpy(data.tau_NMT))
+        keep = data.obs_dim + data.act_dim if cfg.gen_keeps_sa else 0
+        pairs = choose_pairs(data.n_tasks, cfg, rng)
+        buffer = paired_transitions(x_NMT, pairs, keep, cfg, rng, {}, bars)
+        gan_s = time.perf_counter() - t0
+        for r in range(args.restarts):
+            t1 = time.perf_counter()
+            if r == 0:
+                model, ae_rng = first, rng
+            else:
+                torch.manual_seed(seed * 1000 + r)
+                model = new_model(data, cfg)
+                ae_rng = np.random.default_rng([int(seed), 0xF17, r])
+            model.train()
+            train_autoencoder(model, buffer, cfg, ae_rng, LossLog({}, "ae", cfg.log_every), lambda *a: None)
+            model.eval()
+            model.v_noise_std = within_task_std(model, x_NMT)
+            models.append(model)
+            seconds.append(time.perf_counter() - t1)
+    check = collect_task_data(env, args.check_tasks, args.check_transitions, seed * 7919 + CHECK_SALT)
+    env.set_task(None)
+    tau = check.tau_NMT
+    vs = [encode_all(m, tau.reshape(-1, tau.shape[-1]))[1].reshape(*tau.shape[:2], -1) for m in models]
+    agree = consensus(vs)
+    probe_env = make_env(args.env, hidden=args.hidden or None)
+    rows = []
+    models_dir = args.models or args.out / "models"
+    models_dir.mkdir(parents=True, exist_ok=True)
+    for r, model in enumerate(models):
+        model.save(models_dir / f"{args.env.replace('/', '_')}-s{seed}-r{r}.pt")
+        probes = [probe(model, probe_env, tasks=args.probe_tasks, transitions=args.probe_transitions, seed=p)
+                  for p in args.probe_seeds]
+        quality = fit_quality(model, tau, seed)
+        rows.append({
+            "env": args.env, "fit_seed": seed, "restart": r, "gan_s": round(gan_s, 1),
+            "ae_s": round(seconds[r], 1), "probe_seeds": args.probe_seeds,
+            **{k: [round(p[k], 4) for p in probes] for k in ("r2_v", "r2_v_knn", "r2_u", "r2_v_task_mean")},
+            "v_task_share": round(quality["v_task_share"], 4), "ae": round(quality["ae"], 4),
+            "swap": round(quality["swap"], 4), "v_linear": round(v_linear(model, tau), 4),
+            "consensus": round(agree[r], 4), "git": git_sha(),
+        })
+    env.close()
+    probe_env.close()
+    return rows
+
+
+def spearman(a: list[float], b: list[float]) -> float:
+    ra, rb = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+CRITERIA = ("v_task_share", "v_linear", "consensus", "neg_ae", "neg_swap")
+
+
+def criterion(row: dict[str, Any], name: str) -> float:
+    return -row[name[4:]] if name.startswith("neg_") else row[name]
+
+
+def summary(rows: list[dict[str, Any]]) -> str:
+    lines = ["| fit seed | restart | r2_v (probe seeds) | r2_v_knn | r2_v task means | r2_u | v_task_share"
+             " | v_linear | consensus | ae | swap |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['fit_seed']} | {r['restart']} | {', '.join(f'{x:.2f}' for x in r['r2_v'])} |"
+                     f" {statistics.fmean(r['r2_v_knn']):.2f} | {statistics.fmean(r['r2_v_task_mean']):.2f} |"
+                     f" {statistics.fmean(r['r2_u']):.2f} | {r['v_task_share']:.3f} | {r['v_linear']:.3f} |"
+                     f" {r['consensus']:.3f} | {r['ae']:.3f} | {r['swap']:.3f} |")
+    truth = [statistics.fmean(r["r2_v"]) for r in rows]
+    lines.append("")
+    lines.append(f"Spearman with the probe's r2_v over {len(rows)} models: " + ", ".join(
+        f"{c} {spearman([criterion(r, c) for r in rows], truth):+.2f}" for c in CRITERIA))
+    seeds = sorted({r["fit_seed"] for r in rows})
+    picked = {c: [] for c in CRITERIA}
+    default = []
+    for s in seeds:
+        group = [r for r in rows if r["fit_seed"] == s]
+        default.append(statistics.fmean(group[0]["r2_v"]))
+        for c in CRITERIA:
+            best = max(group, key=lambda r, c=c: criterion(r, c))
+            picked[c].append(statistics.fmean(best["r2_v"]))
+    lines.append("")
+    lines.append(f"Per fit seed ({', '.join(map(str, seeds))}), the probe's r2_v of the restart each"
+                 " criterion picks (restart 0 = today's fit):")
+    lines.append("")
+    lines.append("| pick | " + " | ".join(map(str, seeds)) + " | worst | mean |")
+    lines.append("|---|" + "---|" * (len(seeds) + 2))
+    for name, vals in (("restart 0", default), *picked.items()):
+        lines.append(f"| {name} | " + " | ".join(f"{v:.2f}" for v in vals)
+                     + f" | {min(vals):.2f} | {statistics.fmean(vals):.2f} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = OneLineParser(prog="fit_restarts.py", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--env", default="nsrl/Nav2D-v0")
+    ap.add_argument("--hidden", action="append", metavar="NAME=LOW:HIGH")
+    ap.add_argument("--set", action="append", metavar="KEY=VALUE", help="TDE fit settings")
+    ap.add_argument("--fit-seeds", type=int, nargs="+", required=True)
+    ap.add_argument("--restarts", type=int, default=3)
+    ap.add_argument("--probe-seeds", type=int, nargs="+", default=[17, 23])
+    ap.add_argument("--probe-tasks", type=int, default=200)
+    ap.add_argument("--probe-transitions", type=int, default=100)
+    ap.add_argument("--check-tasks", type=int, default=40, help="fresh tasks of the criteria")
+    ap.add_argument("--check-transitions", type=int, default=100)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", type=Path, required=True, help="a folder: rows.jsonl (appended), summary.md")
+    ap.add_argument("--models", type=Path, help="where the models go (default OUT/models; megabytes each)")
+    args = ap.parse_args()
+    if args.restarts < 1 or args.threads < 1 or args.check_tasks < 10 or args.check_transitions < 2:
+        ap.error("need --restarts >= 1, --threads >= 1, --check-tasks >= 10, --check-transitions >= 2")
+    if any(x < 0 for x in [*args.fit_seeds, *args.probe_seeds]):
+        ap.error("--fit-seeds and --probe-seeds must be >= 0")
+    try:
+        cfg = config_from_dict(key_values(args.set, "--set"))
+        make_env(args.env, hidden=args.hidden or None).close()
+    except UsageError as e:
+        ap.error(str(e))
+    if not cfg.cyclegan:
+        ap.error("this study restarts the auto-encoder on CycleGAN pairs; keep cyclegan = true")
+    torch.set_num_threads(args.threads)
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "rows.jsonl"
+    text = path.read_text() if path.is_file() else ""
+    rows = [json.loads(line) for line in text.splitlines() if line.strip()]
+    for seed in args.fit_seeds:
+        if any(r["fit_seed"] == seed for r in rows):
+            continue
+        new = fit_seed(seed, cfg, args)
+        with open(path, "a") as f:
+            for row in new:
+                f.write(json.dumps(row) + "\n")
+        rows += new
+        print(f"fit seed {seed}: r2_v per restart "
+              f"{[round(statistics.fmean(r['r2_v']), 3) for r in new]}", flush=True)
+    rows = [r for r in rows if r["fit_seed"] in args.fit_seeds]
+    text = summary(rows)
+    (args.out / "summary.md").write_text(
+        f"# {args.env}: TDE fits with {args.restarts} auto-encoder restarts\n\n"
+        f"`python studies/fit_restarts.py --env {args.env} --fit-seeds {' '.join(map(str, args.fit_seeds))}"
+        f" --restarts {args.restarts}`, git {git_sha()}\n\n{text}\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    run_script("fit_restarts.py", main)
