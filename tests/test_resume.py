@@ -61,14 +61,15 @@ def test_resume_with_more_steps_extends_a_finished_run(tmp_path):
     assert "steps = 800" in (run / "config.toml").read_text()
     # Each start and resume is on record: the commit that ran and the command line.
     records = provenance.read(run)
-    assert [r["event"] for r in records] == ["start", "resume"]
-    assert records[1]["argv"][-2:] == ["--steps", "800"] and records[0]["torch"] == torch.__version__
+    assert [r["event"] for r in records] == ["start", "end", "resume", "end"]
+    assert [r["step"] for r in records if r["event"] == "end"] == [400, 800]
+    assert records[2]["argv"][-2:] == ["--steps", "800"] and records[0]["torch"] == torch.__version__
     head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
                           cwd=Path(__file__).parent)
     if head.returncode == 0:  # tested from a git checkout: the record names its commit
         assert records[0]["git"] == head.stdout.strip() and isinstance(records[0]["git_dirty"], bool)
     nsrl("train", *PENDULUM, "--steps", 200, "--out", run, "--force", *FAST)
-    assert [r["event"] for r in provenance.read(run)] == ["start"]  # --force starts the record afresh
+    assert [r["event"] for r in provenance.read(run)] == ["start", "end"]  # --force starts the record afresh
 
 
 def test_change_at_episode_is_saved_and_resumes_exactly(tmp_path):
