@@ -45,39 +45,10 @@ from nsrl.tde.cyclegan import choose_pairs, paired_transitions
 from nsrl.tde.data import collect_task_data
 from nsrl.tde.fit import config_from_dict, new_model
 from nsrl.tde.loss_log import LossLog
-from nsrl.tde.networks import TDEModel
-from nsrl.tde.probe import crossfit_predictions, encode_all, probe
-from nsrl.tde.quality import fit_quality
+from nsrl.tde.probe import encode_all, probe
+from nsrl.tde.quality import consensus, fit_quality, v_linear
 
 CHECK_SALT = 0xC4EC  # the criteria's fresh tasks differ from the fit's and the probe's
-
-
-def pooled_r2(y_NMY: np.ndarray, pred_NMY: np.ndarray) -> float:
-    """Share of ``y``'s total variance (all dims pooled) that ``pred`` explains."""
-    y, p = y_NMY.reshape(-1, y_NMY.shape[-1]), pred_NMY.reshape(-1, y_NMY.shape[-1])
-    return float(1.0 - ((y - p) ** 2).sum() / max(((y - y.mean(axis=0)) ** 2).sum(), 1e-12))
-
-
-def v_linear(model: TDEModel, tau_NMT: np.ndarray, folds: int = 5) -> float:
-    """Cross-fitted R^2 of each task's mean normalised transition from its mean ``v``."""
-    x = model.normalizer(torch.from_numpy(tau_NMT.reshape(-1, tau_NMT.shape[-1]))).detach().numpy()
-    _, v = encode_all(model, tau_NMT.reshape(-1, tau_NMT.shape[-1]))
-    n, m = tau_NMT.shape[:2]
-    x_N1X = x.reshape(n, m, -1).mean(axis=1, keepdims=True).astype(np.float64)
-    v_N1V = v.reshape(n, m, -1).mean(axis=1, keepdims=True)
-    return pooled_r2(x_N1X, crossfit_predictions(v_N1V, x_N1X, folds))
-
-
-def consensus(vs: list[np.ndarray], folds: int = 5) -> list[float]:
-    """For each restart: the mean over the others of the cross-fitted linear R^2 between their
-    ``v`` (both ways)."""
-    out = []
-    for a, va in enumerate(vs):
-        scores = [0.5 * (pooled_r2(vb, crossfit_predictions(va, vb, folds))
-                         + pooled_r2(va, crossfit_predictions(vb, va, folds)))
-                  for b, vb in enumerate(vs) if b != a]
-        out.append(float(np.mean(scores)) if scores else float("nan"))
-    return out
 
 
 def fit_seed(seed: int, cfg: TDEConfig, args: argparse.Namespace) -> list[dict[str, Any]]:

@@ -17,6 +17,7 @@ import torch
 
 from nsrl.tde.losses import rms_norm
 from nsrl.tde.networks import TDEModel
+from nsrl.tde.probe import crossfit_predictions, encode_all
 
 
 def task_share(z_NMD: np.ndarray | torch.Tensor) -> float:
@@ -55,3 +56,36 @@ def fit_quality(model: TDEModel, tau_NMT: np.ndarray | torch.Tensor, seed: int =
         "swap": float(rms_norm(dec(u_BU, v_BV[rows]), x_BT)),
         "tasks": n, "transitions": m,
     }
+
+
+def pooled_r2(y_NMY: np.ndarray, pred_NMY: np.ndarray) -> float:
+    """Share of ``y``'s total variance (all dimensions pooled) that ``pred`` explains."""
+    y, p = y_NMY.reshape(-1, y_NMY.shape[-1]), pred_NMY.reshape(-1, y_NMY.shape[-1])
+    return float(1.0 - ((y - p) ** 2).sum() / max(((y - y.mean(axis=0)) ** 2).sum(), 1e-12))
+
+
+def v_linear(model: TDEModel, tau_NMT: np.ndarray, folds: int = 5) -> float:
+    """How well a linear map of a task's mean ``v`` predicts the task's mean (normalised)
+    transition, cross-fitted over tasks (``tau_NMT``: raw transitions of fixed tasks, whose hidden
+    values are not needed). Where the hidden value moves the transitions' means along a line (a
+    current or a wind adds to the motion), a ``v`` linear in the value scores high, a bent one not."""
+    flat = tau_NMT.reshape(-1, tau_NMT.shape[-1])
+    with torch.no_grad():
+        x = model.normalizer(torch.from_numpy(np.ascontiguousarray(flat, dtype=np.float32))).numpy()
+    _, v = encode_all(model, flat)
+    n, m = tau_NMT.shape[:2]
+    x_N1X = x.reshape(n, m, -1).mean(axis=1, keepdims=True).astype(np.float64)
+    v_N1V = v.reshape(n, m, -1).mean(axis=1, keepdims=True)
+    return pooled_r2(x_N1X, crossfit_predictions(v_N1V, x_N1X, folds))
+
+
+def consensus(vs_NMV: list[np.ndarray], folds: int = 5) -> list[float]:
+    """For each of several fits' codes ``v`` of the same transitions: the mean over the other fits
+    of how well each linearly predicts the other (cross-fitted over tasks, both ways)."""
+    out = []
+    for a, va in enumerate(vs_NMV):
+        scores = [0.5 * (pooled_r2(vb, crossfit_predictions(va, vb, folds))
+                         + pooled_r2(va, crossfit_predictions(vb, va, folds)))
+                  for b, vb in enumerate(vs_NMV) if b != a]
+        out.append(float(np.mean(scores)) if scores else float("nan"))
+    return out
