@@ -1,10 +1,11 @@
 """Why does a TDE fit fail now and then, and can a criterion without true values catch it? (issue 26)
 
-For each fit seed: the fit's own collection and CycleGAN pairs (as ``nsrl tde fit --seed S``), then
-the auto-encoder ``--restarts R`` times from fresh initialisations on the same pairs (restart 0 is
-exactly the default fit). Each restart's model is probed against the true hidden values (linear
-and nearest-neighbour probes, two probe seeds) and scored by candidate criteria that need only task
-identity, on fresh fixed tasks of their own (``--check-tasks`` x ``--check-transitions``):
+For each fit seed: ``fit_tde`` with ``restarts = R`` (``--restarts``): the fit's own collection and
+CycleGAN pairs, then the auto-encoder R times from fresh initialisations on the same pairs
+(restart 0 is exactly today's fit, ``nsrl tde fit --seed S``). Each restart's model is probed
+against the true hidden values (linear and nearest-neighbour probes, two probe seeds), beside the
+criteria the fit itself computes without true values (:func:`nsrl.tde.fit.restart_scores`, on
+``check_tasks`` fresh fixed tasks of its own):
 
 - ``v_task_share``: the fit report's share of ``v``'s spread the task explains;
 - ``v_linear``: how well a linear map of a task's mean ``v`` predicts that task's mean (normalised)
@@ -12,8 +13,7 @@ identity, on fresh fixed tasks of their own (``--check-tasks`` x ``--check-trans
   line (a current or a wind adds to the motion), a ``v`` that is linear in the value does this well
   and a bent ``v`` does not;
 - ``consensus``: how well each restart's ``v`` predicts the other restarts' ``v`` linearly (mean R^2
-  both ways), per transition, cross-fitted over tasks: restarts that hold the value linearly agree;
-- ``ae``, ``swap``: the reconstruction errors of the fit report.
+  both ways), per transition, cross-fitted over tasks: restarts that hold the value linearly agree.
 
 One JSON line per (fit seed, restart) in ``OUT/rows.jsonl`` (appended; a fit seed already there is
 skipped, so a killed study goes on), ``OUT/summary.md``, and the models in ``--models DIR``.
@@ -28,6 +28,7 @@ import argparse
 import json
 import statistics
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -38,73 +39,37 @@ from nsrl.cli.args import key_values
 from nsrl.envs import make_env
 from nsrl.errors import OneLineParser, UsageError, run_script
 from nsrl.experiments.provenance import git_sha
-from nsrl.progress import Display
-from nsrl.tde.autoencoder import train_autoencoder, within_task_std
 from nsrl.tde.config import TDEConfig
-from nsrl.tde.cyclegan import choose_pairs, paired_transitions
-from nsrl.tde.data import collect_task_data
-from nsrl.tde.fit import config_from_dict, new_model
-from nsrl.tde.loss_log import LossLog
-from nsrl.tde.probe import encode_all, probe
-from nsrl.tde.quality import consensus, fit_quality, v_linear
+from nsrl.tde.fit import config_from_dict, fit_tde
+from nsrl.tde.networks import TDEModel
+from nsrl.tde.probe import probe
 
 CHECK_SALT = 0xC4EC  # the criteria's fresh tasks differ from the fit's and the probe's
 
 
 def fit_seed(seed: int, cfg: TDEConfig, args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Every restart of the fit of ``seed`` (``fit_tde`` with ``restarts``), probed."""
     env = make_env(args.env, hidden=args.hidden or None)
-    bars = Display(enabled=False)
     t0 = time.perf_counter()
-    models, seconds = [], []
-    with torch.random.fork_rng(devices=[]):  # restart 0: exactly fit_tde(env, cfg, seed)
-        torch.manual_seed(seed)
-        rng = np.random.default_rng([int(seed), 0xF17])
-        data = collect_task_data(env, cfg.tasks, cfg.transitions, seed, switch_prob=cfg.task_switch_prob)
-        env.set_task(None)
-        first = new_model(data, cfg)
-        with torch.no_grad():
-            x_NMT = first.normalizer(torch.from_numpy(data.tau_NMT))
-        keep = data.obs_dim + data.act_dim if cfg.gen_keeps_sa else 0
-        pairs = choose_pairs(data.n_tasks, cfg, rng)
-        buffer = paired_transitions(x_NMT, pairs, keep, cfg, rng, {}, bars)
-        gan_s = time.perf_counter() - t0
-        for r in range(args.restarts):
-            t1 = time.perf_counter()
-            if r == 0:
-                model, ae_rng = first, rng
-            else:
-                torch.manual_seed(seed * 1000 + r)
-                model = new_model(data, cfg)
-                ae_rng = np.random.default_rng([int(seed), 0xF17, r])
-            model.train()
-            train_autoencoder(model, buffer, cfg, ae_rng, LossLog({}, "ae", cfg.log_every), lambda *a: None)
-            model.eval()
-            model.v_noise_std = within_task_std(model, x_NMT)
-            models.append(model)
-            seconds.append(time.perf_counter() - t1)
-    check = collect_task_data(env, args.check_tasks, args.check_transitions, seed * 7919 + CHECK_SALT)
-    env.set_task(None)
-    tau = check.tau_NMT
-    vs = [encode_all(m, tau.reshape(-1, tau.shape[-1]))[1].reshape(*tau.shape[:2], -1) for m in models]
-    agree = consensus(vs)
+    models: list[TDEModel] = []
+    _, report = fit_tde(env, replace(cfg, restarts=args.restarts), seed=seed, progress=False,
+                        restart_models=models)
+    fit_s = time.perf_counter() - t0
+    env.close()
     probe_env = make_env(args.env, hidden=args.hidden or None)
-    rows = []
     models_dir = args.models or args.out / "models"
     models_dir.mkdir(parents=True, exist_ok=True)
-    for r, model in enumerate(models):
+    rows = []
+    for r, (model, scores) in enumerate(zip(models, report["restarts"], strict=True)):
         model.save(models_dir / f"{args.env.replace('/', '_')}-s{seed}-r{r}.pt")
         probes = [probe(model, probe_env, tasks=args.probe_tasks, transitions=args.probe_transitions, seed=p)
                   for p in args.probe_seeds]
-        quality = fit_quality(model, tau, seed)
         rows.append({
-            "env": args.env, "fit_seed": seed, "restart": r, "gan_s": round(gan_s, 1),
-            "ae_s": round(seconds[r], 1), "probe_seeds": args.probe_seeds,
+            "env": args.env, "fit_seed": seed, "restart": r, "fit_s": round(fit_s, 1),
+            "probe_seeds": args.probe_seeds,
             **{k: [round(p[k], 4) for p in probes] for k in ("r2_v", "r2_v_knn", "r2_u", "r2_v_task_mean")},
-            "v_task_share": round(quality["v_task_share"], 4), "ae": round(quality["ae"], 4),
-            "swap": round(quality["swap"], 4), "v_linear": round(v_linear(model, tau), 4),
-            "consensus": round(agree[r], 4), "git": git_sha(),
+            **{k: round(v, 4) for k, v in scores.items()}, "git": git_sha(),
         })
-    env.close()
     probe_env.close()
     return rows
 
@@ -114,7 +79,7 @@ def spearman(a: list[float], b: list[float]) -> float:
     return float(np.corrcoef(ra, rb)[0, 1])
 
 
-CRITERIA = ("v_task_share", "v_linear", "consensus", "neg_ae", "neg_swap")
+CRITERIA = ("v_task_share", "v_linear", "consensus")
 
 
 def criterion(row: dict[str, Any], name: str) -> float:
@@ -123,12 +88,12 @@ def criterion(row: dict[str, Any], name: str) -> float:
 
 def summary(rows: list[dict[str, Any]]) -> str:
     lines = ["| fit seed | restart | r2_v (probe seeds) | r2_v_knn | r2_v task means | r2_u | v_task_share"
-             " | v_linear | consensus | ae | swap |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             " | v_linear | consensus |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['fit_seed']} | {r['restart']} | {', '.join(f'{x:.2f}' for x in r['r2_v'])} |"
                      f" {statistics.fmean(r['r2_v_knn']):.2f} | {statistics.fmean(r['r2_v_task_mean']):.2f} |"
                      f" {statistics.fmean(r['r2_u']):.2f} | {r['v_task_share']:.3f} | {r['v_linear']:.3f} |"
-                     f" {r['consensus']:.3f} | {r['ae']:.3f} | {r['swap']:.3f} |")
+                     f" {r['consensus']:.3f} |")
     truth = [statistics.fmean(r["r2_v"]) for r in rows]
     lines.append("")
     lines.append(f"Spearman with the probe's r2_v over {len(rows)} models: " + ", ".join(
@@ -165,14 +130,12 @@ def main() -> None:
     ap.add_argument("--probe-seeds", type=int, nargs="+", default=[17, 23])
     ap.add_argument("--probe-tasks", type=int, default=200)
     ap.add_argument("--probe-transitions", type=int, default=100)
-    ap.add_argument("--check-tasks", type=int, default=40, help="fresh tasks of the criteria")
-    ap.add_argument("--check-transitions", type=int, default=100)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, required=True, help="a folder: rows.jsonl (appended), summary.md")
     ap.add_argument("--models", type=Path, help="where the models go (default OUT/models; megabytes each)")
     args = ap.parse_args()
-    if args.restarts < 1 or args.threads < 1 or args.check_tasks < 10 or args.check_transitions < 2:
-        ap.error("need --restarts >= 1, --threads >= 1, --check-tasks >= 10, --check-transitions >= 2")
+    if args.restarts < 2 or args.threads < 1:
+        ap.error("need --restarts >= 2, --threads >= 1")
     if any(x < 0 for x in [*args.fit_seeds, *args.probe_seeds]):
         ap.error("--fit-seeds and --probe-seeds must be >= 0")
     try:

@@ -72,8 +72,8 @@ def test_studies_refuse_bad_input_in_one_line(tmp_path):
         ("studies/minitaur_gap.py", ["--env-kwarg", "stiffness=3"], "unexpected keyword argument"),
         ("studies/minitaur_gap.py", ["--env-kwarg", "reference_lift=0.2"], "set the reference themselves"),
         ("studies/minitaur_gap.py", ["--seed", -1], "--seed >= 0"),
-        ("studies/fit_restarts.py", ["--fit-seeds", 1, "--restarts", 0, "--out", tmp_path / "fr"],
-         "need --restarts >= 1"),
+        ("studies/fit_restarts.py", ["--fit-seeds", 1, "--restarts", 1, "--out", tmp_path / "fr"],
+         "need --restarts >= 2"),
         ("studies/fit_restarts.py", ["--fit-seeds", 1, "--set", "cyclegan=false", "--out", tmp_path / "fr"],
          "keep cyclegan = true"),
     ]
@@ -105,9 +105,9 @@ def test_hidden_in_obs_runs_on_an_env_with_the_mlp_probe():
 def test_fit_restarts_keeps_todays_fit_as_restart_0_and_scores_every_restart(tmp_path):
     tiny = ["--set", "tasks=4", "--set", "transitions=100", "--set", "gan_steps=5", "--set", "ae_steps=20",
             "--set", "ae_layers=[16]", "--set", "gen_layers=[16]", "--set", "disc_layers=[16]",
-            "--probe-tasks", 20, "--probe-transitions", 10, "--check-tasks", 10, "--check-transitions", 10]
+            "--set", "check_tasks=10", "--probe-tasks", 20, "--probe-transitions", 10]
     out = tmp_path / "fr"
-    text = script("studies/fit_restarts.py", "--fit-seeds", 3, "--restarts", 2, *tiny, "--out", out).stdout
+    text = script("studies/fit_restarts.py", "--fit-seeds", 3, "--restarts", 3, *tiny, "--out", out).stdout
     import json
 
     import torch
@@ -117,10 +117,10 @@ def test_fit_restarts_keeps_todays_fit_as_restart_0_and_scores_every_restart(tmp
     from nsrl.tde.networks import TDEModel
 
     rows = [json.loads(line) for line in (out / "rows.jsonl").read_text().splitlines()]
-    assert [r["restart"] for r in rows] == [0, 1] and all(len(r["r2_v_knn"]) == 2 for r in rows)
-    assert "Spearman with the probe's r2_v over 2 models" in text and (out / "summary.md").is_file()
+    assert [r["restart"] for r in rows] == [0, 1, 2] and all(len(r["r2_v_knn"]) == 2 for r in rows)
+    assert "Spearman with the probe's r2_v over 3 models" in text and (out / "summary.md").is_file()
     cfg = config_from_dict({"tasks": 4, "transitions": 100, "gan_steps": 5, "ae_steps": 20, "ae_layers": [16],
-                            "gen_layers": [16], "disc_layers": [16]})
+                            "gen_layers": [16], "disc_layers": [16], "check_tasks": 10})
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as the study ran
     try:
@@ -129,5 +129,5 @@ def test_fit_restarts_keeps_todays_fit_as_restart_0_and_scores_every_restart(tmp
         torch.set_num_threads(threads)
     saved = TDEModel.load(out / "models" / "nsrl_Nav2D-v0-s3-r0.pt").state_dict()
     assert all(torch.equal(t, saved[k]) for k, t in model.state_dict().items())  # restart 0 = the fit
-    rerun = script("studies/fit_restarts.py", "--fit-seeds", 3, "--restarts", 2, *tiny, "--out", out)
+    rerun = script("studies/fit_restarts.py", "--fit-seeds", 3, "--restarts", 3, *tiny, "--out", out)
     assert "fit seed 3:" not in rerun.stdout  # done seeds are skipped

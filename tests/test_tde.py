@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 from nsrl.cli.tde import add_tde_commands, run_tde_command
-from nsrl.envs import HiddenParam, NonStationary
+from nsrl.envs import HiddenParam, NonStationary, make_env
 from nsrl.errors import OneLineParser, UsageError
 from nsrl.experiments.config import RunConfig, from_dict
 from nsrl.tde import TDEConfig, TDEModel, collect_task_data, fit_tde, probe
@@ -593,3 +593,25 @@ def test_the_knn_probe_reads_a_bent_code_the_linear_probe_misses_out_of_fold() -
     y2 = y_NMH.copy()
     y2[0] += 5.0  # out of fold: task 0's prediction does not use task 0's values
     np.testing.assert_allclose(crossfit_knn(bent, y2, 5)[0], crossfit_knn(bent, y_NMH, 5)[0])
+
+
+def test_restarts_keep_the_auto_encoder_their_criterion_ranks_first_restart_0_being_todays_fit() -> None:
+    from nsrl.tde.fit import restart_scores
+
+    tiny = {"tasks": 4, "transitions": 100, "gan_steps": 5, "ae_steps": 30, "ae_layers": [16],
+            "gen_layers": [16], "disc_layers": [16], "check_tasks": 10}
+    env = make_env("nsrl/Nav2D-v0")
+    plain, _ = fit_tde(env, config_from_dict(tiny), seed=3, progress=False)
+    models: list = []
+    chosen, report = fit_tde(env, config_from_dict({**tiny, "restarts": 3, "select": "consensus"}), seed=3,
+                             progress=False, restart_models=models)
+    assert len(models) == 3 and len(report["restarts"]) == 3 and chosen is models[report["restart"]]
+    a, b = plain.state_dict(), models[0].state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)  # restart 0 is the fit without restarts
+    weight = next(k for k in a if k.startswith("encoder") and k.endswith("weight"))
+    assert not torch.equal(a[weight], models[1].state_dict()[weight])  # the others start afresh
+    scores = [s["consensus"] for s in report["restarts"]]
+    assert report["restart"] == int(np.argmax(scores))
+    assert restart_scores(models, env, config_from_dict({**tiny, "restarts": 3}), 3) == report["restarts"]
+    with pytest.raises(UsageError, match="needs restarts >= 3"):
+        config_from_dict({"select": "consensus", "restarts": 2})

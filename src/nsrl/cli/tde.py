@@ -119,6 +119,12 @@ def _print_fit_summary(report: dict[str, Any], out: Path) -> None:
         if final:
             print(f"  final {phase} losses: " + ", ".join(f"{k} {v:.4f}" for k, v in final.items()))
     print_fit_quality(report["quality"])
+    if "restarts" in report:
+        select = report["config"]["select"]
+        print(f"  {len(report['restarts'])} auto-encoder restarts, kept restart {report['restart']}"
+              f" by {select}: "
+              + "; ".join(f"{k}: " + ", ".join(f"{s[k]:.3f}" for s in report["restarts"])
+                          for k in ("v_linear", "consensus", "v_task_share")))
     print(f"wrote {out}")
 
 

@@ -13,6 +13,7 @@ from nsrl.tde.losses import (
 )
 
 PAIRINGS = ("ring", "random")
+SELECTS = ("v_linear", "consensus", "v_task_share")
 
 
 @dataclass
@@ -118,6 +119,18 @@ class TDEConfig:
     ``dec(u', 0)``, which is scale-free but leaves ``u`` itself free to keep the task)."""
     log_every: int = 50
     """Steps between logged (window-averaged) losses in the report."""
+    restarts: int = 1
+    """Not in the paper. Auto-encoders trained on the same CycleGAN pairs from fresh
+    initialisations; the fit keeps the one ``select`` ranks first (``docs/tde.md``, "Restarts").
+    Each restart costs one auto-encoder phase (about 90 s of a default Nav2D fit's 160 s)."""
+    select: str = "v_linear"
+    """How the fit picks among ``restarts``, from fresh fixed tasks of its own (task identity
+    only, no true hidden values; :mod:`nsrl.tde.quality`): ``v_linear`` (a task's mean transition
+    read linearly from its mean ``v``), ``consensus`` (the restart whose ``v`` the others' predict
+    best, linearly; needs 3 or more) or ``v_task_share``."""
+    check_tasks: int = 40
+    """Fresh fixed tasks, 100 random-policy transitions each, on which ``select`` scores the
+    restarts (drawn with a seed of their own: not the fit's tasks, not a probe's)."""
 
     def __post_init__(self) -> None:
         self._check_ints()
@@ -131,7 +144,8 @@ class TDEConfig:
         for f in ("lambda_con", "w_ae", "w_sim", "w_recon", "w_var", "var_target", "w_swap"):
             if not float(getattr(self, f)) >= 0:
                 raise UsageError(f"TDE config {f} must be >= 0, got {getattr(self, f)!r}")
-        for f, allowed in (("pairing", PAIRINGS), ("gan_loss", GAN_LOSSES), ("sim_on", SIM_ON)):
+        for f, allowed in (("pairing", PAIRINGS), ("gan_loss", GAN_LOSSES), ("sim_on", SIM_ON),
+                           ("select", SELECTS)):
             if getattr(self, f) not in allowed:
                 choices = "|".join(allowed)
                 raise UsageError(f"TDE config {f} must be one of {choices}, got {getattr(self, f)!r}")
@@ -140,13 +154,19 @@ class TDEConfig:
             if not sizes or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in sizes):
                 raise UsageError(f"TDE config {f} must be a non-empty list of positive integers, got {sizes}")
             setattr(self, f, sizes)
+        if self.select == "consensus" and self.restarts < 3:
+            raise UsageError(f"TDE config select = 'consensus' needs restarts >= 3, got {self.restarts}")
+        if self.check_tasks < 10:
+            raise UsageError(f"TDE config check_tasks must be at least 10 (5 folds of 2), got"
+                             f" {self.check_tasks}")
         ring = self.tasks if self.tasks > 2 else 1
         max_pairs = ring if self.pairing == "ring" else self.tasks * (self.tasks - 1) // 2
         if self.pairs is not None and self.pairs > max_pairs:
             raise UsageError(f"{self.pairs} {self.pairing} pairs of {self.tasks} tasks: at most {max_pairs}")
 
     def _check_ints(self) -> None:
-        for f in ("tasks", "transitions", "gan_steps", "ae_steps", "batch_size", "u_dim", "log_every"):
+        for f in ("tasks", "transitions", "gan_steps", "ae_steps", "batch_size", "u_dim", "log_every",
+                  "restarts", "check_tasks"):
             value = getattr(self, f)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise UsageError(f"TDE config {f} must be a positive integer, got {value!r}")

@@ -42,7 +42,8 @@ from nsrl.tde.cyclegan import (
 from nsrl.tde.data import EnvSource, TaskData, as_nonstationary, collect_task_data
 from nsrl.tde.loss_log import LossLog
 from nsrl.tde.networks import TDEModel
-from nsrl.tde.quality import fit_quality
+from nsrl.tde.probe import encode_all
+from nsrl.tde.quality import consensus, fit_quality, v_linear
 
 __all__ = ["PAIRINGS", "PairedBuffer", "TDEConfig", "choose_pairs", "config_dict",
            "config_from_dict", "fit_tde", "new_model", "paired_transitions", "refit_tde", "within_task_std"]
@@ -55,6 +56,7 @@ def fit_tde(
     progress: bool = True,
     stream: TextIO | None = None,
     data: TaskData | None = None,
+    restart_models: list[TDEModel] | None = None,
 ) -> tuple[TDEModel, dict[str, Any]]:
     """Fit TDE on ``env`` (an nsrl non-stationary env, or a callable making one): Algorithm 1.
 
@@ -66,13 +68,16 @@ def fit_tde(
         progress: show progress (a rich bar per phase on a TTY, plain lines otherwise).
         stream: where progress goes (default stderr).
         data: already collected transitions (skips phase 1; ``cfg.tasks``/``transitions`` unused).
+        restart_models: with ``cfg.restarts > 1``, every restart's model is appended here (restart
+            0 first), the chosen one among them.
 
     Returns:
         ``(model, report)``; ``report["losses"]`` maps ``"gan/<term>"``, ``"ae/<term>"`` to lists of
         window-averaged values (``"gan/pair"`` names the pair of each ``gan`` entry), and the
         report also holds ``env_steps``, the tasks, the pairs, seconds per phase, the config and
         ``quality``: :func:`~nsrl.tde.quality.fit_quality` on the fit's own transitions (how well
-        ``v`` tells its tasks apart, without true hidden values).
+        ``v`` tells its tasks apart, without true hidden values). With ``cfg.restarts > 1`` also
+        ``restarts`` (each restart's :func:`restart_scores`) and ``restart`` (the one kept).
     """
     cfg = cfg or TDEConfig()
     bars = Display(stream, enabled=progress)
@@ -88,7 +93,7 @@ def fit_tde(
                                          on_task=lambda i: bar.advance(1), switch_prob=cfg.task_switch_prob)
             ns.set_task(None)
         seconds["collect"] = time.perf_counter() - t0
-        model, report = _fit_on_data(data, cfg, seed, rng, bars, seconds)
+        model, report = _fit_on_data(data, cfg, seed, rng, bars, seconds, env, restart_models)
     return model, report
 
 
@@ -136,46 +141,102 @@ def new_model(data: TaskData, cfg: TDEConfig) -> TDEModel:
     return model
 
 
-def _train_on_data(
+def _pairs(
     model: TDEModel, data: TaskData, cfg: TDEConfig, rng: np.random.Generator, bars: Display,
     seconds: dict[str, float], losses: dict[str, list[float]],
-) -> list[tuple[int, int]]:
-    """Algorithm 1 steps (1)-(3) on ``data`` with ``model``'s normaliser: pairs (or, without
-    CycleGAN, the real transitions), then the auto-encoder from its current weights; sets
-    ``model.v_noise_std``. Fills ``seconds`` and ``losses``; returns the task pairs."""
+) -> tuple[list[tuple[int, int]], PairedBuffer, torch.Tensor]:
+    """Algorithm 1 steps (1)-(2) on ``data`` with ``model``'s normaliser: the task pairs and the
+    paired buffer (or, without CycleGAN, the real transitions), and the normalised data."""
     with torch.no_grad():
         x_NMT = model.normalizer(torch.from_numpy(data.tau_NMT))
     keep = data.obs_dim + data.act_dim if cfg.gen_keeps_sa else 0
     pairs = choose_pairs(data.n_tasks, cfg, rng) if cfg.cyclegan else []
-
     t0 = time.perf_counter()
     if cfg.cyclegan:
         buffer = paired_transitions(x_NMT, pairs, keep, cfg, rng, losses, bars)
     else:
         buffer = unpaired_transitions(x_NMT)
     seconds["cyclegan"] = time.perf_counter() - t0
+    return pairs, buffer, x_NMT
 
+
+def _autoencoder(
+    model: TDEModel, buffer: PairedBuffer, x_NMT: torch.Tensor, cfg: TDEConfig, rng: np.random.Generator,
+    bars: Display, losses: dict[str, list[float]], name: str = "tde autoencoder",
+) -> float:
+    """Algorithm 1 step (3): the auto-encoder from its current weights; sets ``model.v_noise_std``.
+    Returns its seconds."""
     t0 = time.perf_counter()
     model.train()
-    with bars.task("tde autoencoder", cfg.ae_steps, lines=10) as bar:
+    with bars.task(name, cfg.ae_steps, lines=10) as bar:
         train_autoencoder(model, buffer, cfg, rng, LossLog(losses, "ae", cfg.log_every), bar.advance)
     model.eval()
-    seconds["autoencoder"] = time.perf_counter() - t0
     model.v_noise_std = within_task_std(model, x_NMT)
+    return time.perf_counter() - t0
+
+
+def _train_on_data(
+    model: TDEModel, data: TaskData, cfg: TDEConfig, rng: np.random.Generator, bars: Display,
+    seconds: dict[str, float], losses: dict[str, list[float]],
+) -> list[tuple[int, int]]:
+    """Algorithm 1 steps (1)-(3) on ``data``: pairs, then the auto-encoder from ``model``'s current
+    weights. Fills ``seconds`` and ``losses``; returns the task pairs."""
+    pairs, buffer, x_NMT = _pairs(model, data, cfg, rng, bars, seconds, losses)
+    seconds["autoencoder"] = _autoencoder(model, buffer, x_NMT, cfg, rng, bars, losses)
     return pairs
+
+
+#: Mixed into a fit's seed for the fresh tasks its restarts are scored on (not the fit's, not a probe's).
+CHECK_SALT = 0xC4EC
+
+
+def restart_scores(models: list[TDEModel], env: EnvSource, cfg: TDEConfig, seed: int
+                   ) -> list[dict[str, float]]:
+    """Each restart's criteria (:mod:`nsrl.tde.quality`) on ``cfg.check_tasks`` fresh fixed tasks of
+    100 random-policy transitions: ``v_linear``, ``v_task_share`` and, with three or more,
+    ``consensus``. Needs only the tasks' identity."""
+    ns = as_nonstationary(env)
+    check = collect_task_data(ns, cfg.check_tasks, 100, int(seed) * 7919 + CHECK_SALT)
+    ns.set_task(None)
+    tau = check.tau_NMT
+    vs = [encode_all(m, tau.reshape(-1, tau.shape[-1]))[1].reshape(*tau.shape[:2], -1) for m in models]
+    agree = consensus(vs) if len(models) >= 3 else [float("nan")] * len(models)
+    return [{"v_linear": v_linear(m, tau), "v_task_share": fit_quality(m, tau, seed)["v_task_share"],
+             "consensus": a} for m, a in zip(models, agree, strict=True)]
 
 
 def _fit_on_data(
     data: TaskData, cfg: TDEConfig, seed: int, rng: np.random.Generator, bars: Display,
-    seconds: dict[str, float],
+    seconds: dict[str, float], env: EnvSource | None = None, restart_models: list[TDEModel] | None = None,
 ) -> tuple[TDEModel, dict[str, Any]]:
     model = new_model(data, cfg)
     losses: dict[str, list[float]] = {}
-    pairs = _train_on_data(model, data, cfg, rng, bars, seconds, losses)
+    pairs, buffer, x_NMT = _pairs(model, data, cfg, rng, bars, seconds, losses)
+    seconds["autoencoder"] = _autoencoder(model, buffer, x_NMT, cfg, rng, bars, losses)
+    extra: dict[str, Any] = {}
+    if cfg.restarts > 1:
+        if env is None:
+            raise UsageError("TDE restarts score their fits on fresh tasks: give the env, not only data")
+        models, ae_losses = [model], [{k: v for k, v in losses.items() if k.startswith("ae/")}]
+        for r in range(1, cfg.restarts):  # restart 0 is the fit above, as without restarts
+            torch.manual_seed(int(seed) * 1000 + r)
+            again, own = new_model(data, cfg), {}
+            seconds["autoencoder"] += _autoencoder(again, buffer, x_NMT, cfg, np.random.default_rng(
+                [int(seed), 0xF17, r]), bars, own, f"tde autoencoder, restart {r}")
+            models.append(again)
+            ae_losses.append(own)
+        scores = restart_scores(models, env, cfg, seed)
+        chosen = max(range(len(models)), key=lambda k: scores[k][cfg.select])
+        model = models[chosen]
+        losses = {**{k: v for k, v in losses.items() if not k.startswith("ae/")}, **ae_losses[chosen]}
+        extra = {"restarts": scores, "restart": chosen}
+        if restart_models is not None:
+            restart_models.extend(models)
     report = {
         "seed": int(seed), "env_steps": int(data.env_steps), "hidden_names": list(data.hidden_names),
         "tasks": data.tasks_NH.tolist(), "pairs": [list(p) for p in pairs], "losses": losses,
         "seconds": seconds, "config": config_dict(cfg), "quality": fit_quality(model, data.tau_NMT, seed),
+        **extra,
     }
     return model, report
 
