@@ -191,6 +191,30 @@ def test_a_run_made_before_a_setting_existed_is_kept_with_the_value_it_was_made_
         check_unchanged(run)  # written after the key existed: the values must agree
 
 
+def test_keys_added_to_a_sections_table_are_filled_with_the_value_old_runs_were_made_with(tmp_path):
+    """``[tde.fit]`` is a table of the ``tde`` section: its added keys (``task_sampling``, the
+    restarts) are filled in for a run folder written before them, at any depth."""
+    from nsrl.experiments.config import RunConfig, added_keys_missing, dump_config, load_config
+    from nsrl.experiments.sweep import check_unchanged
+
+    cfg = RunConfig(agent="tde-ogd")
+    cfg.tde.fit.task_sampling = "stratified"  # as if the default had changed since the run was made
+    text = dump_config(cfg)
+    for line in ('task_sampling = "stratified"\n', "restarts = 1\n", 'select = "v_linear"\n',
+                 "check_tasks = 40\n"):
+        assert line in text
+        text = text.replace(line, "")
+    path = tmp_path / "config.toml"
+    path.write_text(text)
+    assert {"tde.fit.task_sampling", "tde.fit.restarts"} <= added_keys_missing(path)
+    assert load_config(path, saved=True).tde.fit.task_sampling == "uniform"  # what it was made with
+    run = expand(sweep_file(tmp_path, '"train.seed" = [0]'), tmp_path / "out")[0]
+    run.config = cfg
+    run.out.mkdir(parents=True)
+    (run.out / "config.toml").write_text(text)
+    check_unchanged(run)  # the sweep accepts it so (its other settings agree)
+
+
 def test_runs_that_differ_only_in_their_seed_train_as_packs_and_write_what_single_runs_write(
         tmp_path, sweep_in_process):
     path = sweep_file(tmp_path, 'agent = ["sac", "lilac"]\n"train.seed" = [0, 1, 2]')

@@ -615,3 +615,25 @@ def test_restarts_keep_the_auto_encoder_their_criterion_ranks_first_restart_0_be
     assert restart_scores(models, env, config_from_dict({**tiny, "restarts": 3}), 3) == report["restarts"]
     with pytest.raises(UsageError, match="needs restarts >= 3"):
         config_from_dict({"select": "consensus", "restarts": 2})
+
+
+def test_stratified_tasks_fill_the_hidden_space_uniform_ones_may_leave_holes() -> None:
+    """A Latin hypercube of 8 tasks leaves no point of the (unit) hidden square further than 0.4 from
+    a task on any of 20 seeds; i.i.d. uniform tasks do (to 0.77 here). Same seed, same tasks."""
+    from nsrl.tde.data import draw_tasks
+
+    env = make_env("nsrl/Nav2D-v0")
+    grid = np.stack(np.meshgrid(np.linspace(0, 1, 41), np.linspace(0, 1, 41)), -1).reshape(-1, 2)
+
+    def hole(tasks):  # the largest distance from a point of the square to its nearest task
+        unit = (tasks - env.hidden_low) / (env.hidden_high - env.hidden_low)
+        return np.sqrt(((grid[:, None] - unit[None]) ** 2).sum(-1)).min(1).max()
+
+    holes = {s: [hole(draw_tasks(env, 8, np.random.default_rng(seed), s)) for seed in range(20)]
+             for s in ("uniform", "stratified")}
+    assert max(holes["stratified"]) < 0.4 < max(holes["uniform"]), holes
+    strat = draw_tasks(env, 8, np.random.default_rng(3), "stratified")
+    assert np.array_equal(strat, draw_tasks(env, 8, np.random.default_rng(3), "stratified"))
+    assert np.all((strat >= env.hidden_low) & (strat <= env.hidden_high))
+    with pytest.raises(UsageError, match="task_sampling must be one of uniform|stratified"):
+        config_from_dict({"task_sampling": "grid"})

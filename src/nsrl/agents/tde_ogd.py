@@ -285,7 +285,7 @@ class TDEAgent(SACAgent):
         assert self._make_env is not None
         data = collect_policy_task_data(
             self._make_env, self.refit_cfg.tasks, self.refit_cfg.transitions, seed, self._policy_rollout,
-            switch_prob=self.refit_cfg.task_switch_prob,
+            switch_prob=self.refit_cfg.task_switch_prob, sampling=self.refit_cfg.task_sampling,
         )
         report = refit_tde(self.model, data, self.refit_cfg, seed)
         self.tde_context.refitted()

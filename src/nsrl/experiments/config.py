@@ -241,24 +241,38 @@ def _run_config_from_dict(data: dict[str, Any]) -> RunConfig:
     return RunConfig(**parts)
 
 
+def _added_keys(data: dict[str, Any]) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
+    """``(dotted name, table, ADDED_KEYS)`` for each table of ``data`` whose config class (a
+    section, or a dataclass field of one, such as ``tde.fit``) names keys added to nsrl later."""
+    kinds: dict[str, Any] = {"env": EnvConfig, "train": TrainConfig, **CONFIG_SECTIONS}
+    out = []
+    for key, section in data.items():
+        cls = kinds.get(key)
+        if not isinstance(section, dict) or cls is None:
+            continue
+        out.append((key, section, getattr(cls, "ADDED_KEYS", {})))
+        for f in dataclasses.fields(cls):
+            sub = section.get(f.name)
+            if isinstance(sub, dict) and dataclasses.is_dataclass(f.default_factory
+                                                                  if callable(f.default_factory) else None):
+                out.append((f"{key}.{f.name}", sub, getattr(f.default_factory, "ADDED_KEYS", {})))
+    return out
+
+
 def fill_added_keys(data: dict[str, Any]) -> dict[str, Any]:
     """A run folder's saved config with the keys added to nsrl after it was written filled in with
-    the values that run was made with (each section's ``ADDED_KEYS``), so it resumes as it began."""
-    kinds: dict[str, Any] = {"env": EnvConfig, "train": TrainConfig, **CONFIG_SECTIONS}
-    for key, section in data.items():
-        added = getattr(kinds.get(key), "ADDED_KEYS", {})
-        if isinstance(section, dict):
-            for k, v in added.items():
-                section.setdefault(k, v)
+    the values that run was made with (each section's ``ADDED_KEYS``, and those of its tables such
+    as ``tde.fit``), so it resumes as it began."""
+    for _, table, added in _added_keys(data):
+        for k, v in added.items():
+            table.setdefault(k, v)
     return data
 
 
 def added_keys_missing(path: str | Path) -> set[str]:
     """The ``section.key`` names a saved config at ``path`` predates (see :func:`fill_added_keys`)."""
     data = tomllib.loads(Path(path).read_text())
-    kinds: dict[str, Any] = {"env": EnvConfig, "train": TrainConfig, **CONFIG_SECTIONS}
-    return {f"{key}.{k}" for key, section in data.items() if isinstance(section, dict)
-            for k in getattr(kinds.get(key), "ADDED_KEYS", {}) if k not in section}
+    return {f"{name}.{k}" for name, table, added in _added_keys(data) for k in added if k not in table}
 
 
 def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:

@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, ClassVar
 
 from nsrl.errors import UsageError
+from nsrl.tde.data import TASK_SAMPLINGS
 from nsrl.tde.losses import (
     GAN_LOSSES,
     SIM_ON,
@@ -30,6 +31,10 @@ class TDEConfig:
     """N, the fixed tasks sampled uniformly over the hidden bounds (Algorithm 1, first loop)."""
     transitions: int = 2000
     """M, random-policy transitions collected per task."""
+    task_sampling: str = "uniform"
+    """How the N fixed tasks are drawn over the hidden bounds: ``uniform`` (i.i.d., Algorithm 1 as
+    written) or ``stratified`` (not in the paper: a space-filling Latin hypercube, each task still
+    uniform; :func:`~nsrl.tde.data.draw_tasks`). ``docs/tde.md``, "Restarts and task coverage"."""
     task_switch_prob: float = 0.1
     """Not in the paper. 0: each fixed task is collected on its own (Algorithm 1 as written; an
     agent's ``tde.paper = true`` forces it). Above 0 (default 0.1, the change probability of
@@ -145,7 +150,7 @@ class TDEConfig:
             if not float(getattr(self, f)) >= 0:
                 raise UsageError(f"TDE config {f} must be >= 0, got {getattr(self, f)!r}")
         for f, allowed in (("pairing", PAIRINGS), ("gan_loss", GAN_LOSSES), ("sim_on", SIM_ON),
-                           ("select", SELECTS)):
+                           ("select", SELECTS), ("task_sampling", TASK_SAMPLINGS)):
             if getattr(self, f) not in allowed:
                 choices = "|".join(allowed)
                 raise UsageError(f"TDE config {f} must be one of {choices}, got {getattr(self, f)!r}")
@@ -181,6 +186,11 @@ class TDEConfig:
         for f in ("cyclegan", "gen_keeps_sa", "split_encoder", "delta_next"):
             if not isinstance(getattr(self, f), bool):
                 raise UsageError(f"TDE config {f} must be true or false, got {getattr(self, f)!r}")
+
+    #: Keys added after runs were made, with the value such a run was made with (a run folder's
+    #: saved ``[tde.fit]`` without them resumes as it began; ``experiments.config.fill_added_keys``).
+    ADDED_KEYS: ClassVar[dict[str, Any]] = {"task_sampling": "uniform", "restarts": 1, "select": "v_linear",
+                                            "check_tasks": 40}
 
     #: Keys of earlier versions, read as their new names (config files and run folders stay loadable).
     RENAMED_KEYS: ClassVar[dict[str, str]] = {

@@ -188,6 +188,26 @@ class TaskSwitcher:
         return np.stack([tau_ST[order == i] for i in range(len(self.tasks_NH))])
 
 
+TASK_SAMPLINGS = ("uniform", "stratified")
+
+
+def draw_tasks(ns: NonStationary, n_tasks: int, rng: np.random.Generator, sampling: str = "uniform"
+               ) -> np.ndarray:
+    """``n_tasks`` fixed tasks over the hidden bounds, shape ``(n_tasks, dim)``: ``uniform`` (i.i.d.,
+    Algorithm 1 as written) or ``stratified`` (a Latin hypercube, optimised for space filling: each
+    task is still uniform over the bounds, but together they leave no large region of the hidden
+    space without a task, where a fit's ``v`` would have to extrapolate)."""
+    if sampling == "uniform":
+        return np.asarray(ns.sample_tasks(n_tasks, rng), dtype=np.float64).reshape(n_tasks, -1)
+    if sampling != "stratified":
+        raise UsageError(f"task sampling must be one of {'|'.join(TASK_SAMPLINGS)}, got {sampling!r}")
+    from scipy.stats import qmc
+
+    lo, hi = ns.hidden_low.astype(np.float64), ns.hidden_high.astype(np.float64)
+    unit = qmc.LatinHypercube(d=len(lo), optimization="random-cd", seed=rng).random(n_tasks)
+    return lo + (hi - lo) * unit
+
+
 def collect_task_data(
     env: EnvSource,
     n_tasks: int,
@@ -197,8 +217,10 @@ def collect_task_data(
     on_task: Callable[[int], None] | None = None,
     episode_steps: int | None = None,
     switch_prob: float = 0.0,
+    sampling: str = "uniform",
 ) -> TaskData:
-    """Algorithm 1's first loop: ``n_tasks`` tasks (uniform over the bounds unless given), M transitions each.
+    """Algorithm 1's first loop: ``n_tasks`` tasks (drawn by :func:`draw_tasks` unless given), M
+    transitions each.
 
     ``on_task(i)`` is called after task ``i`` is collected (progress). The env is left with its
     task pinned to the last one; call ``env.set_task(None)`` to free it. With ``switch_prob > 0``
@@ -214,7 +236,7 @@ def collect_task_data(
     obs_dim, act_dim, discrete = space_dims(ns)
     rng = np.random.default_rng([int(seed), 0x7DE])
     if tasks_NH is None:
-        tasks_NH = ns.sample_tasks(n_tasks, rng)
+        tasks_NH = draw_tasks(ns, n_tasks, rng, sampling)
     seeds = rng.integers(0, 2**31 - 1, size=n_tasks)
     tasks_NH = np.asarray(tasks_NH, dtype=np.float64).reshape(n_tasks, -1)
     if switch_prob > 0:
@@ -247,7 +269,7 @@ PolicyRollout = Callable[[gym.Env, int, int, Callable[[], None] | None], np.ndar
 
 def collect_policy_task_data(
     make_env: Callable[[], gym.Env], n_tasks: int, transitions: int, seed: int, policy: PolicyRollout,
-    switch_prob: float = 0.0,
+    switch_prob: float = 0.0, sampling: str = "uniform",
 ) -> TaskData:
     """Like :func:`collect_task_data`, but the transitions of each fixed task come from ``policy``
     (e.g. an agent's current policy) instead of uniform random actions.
@@ -263,7 +285,7 @@ def collect_policy_task_data(
             raise UsageError("TDE needs an env with a hidden parameter; name one with --hidden NAME=LOW:HIGH")
         obs_dim, act_dim, discrete = space_dims(ns)
         rng = np.random.default_rng([int(seed), 0x7DE, 0x90])
-        tasks_NH = np.asarray(ns.sample_tasks(n_tasks, rng), dtype=np.float64).reshape(n_tasks, -1)
+        tasks_NH = draw_tasks(ns, n_tasks, rng, sampling)
         seeds = rng.integers(0, 2**31 - 1, size=n_tasks)
         if switch_prob > 0:
             switcher = TaskSwitcher(ns, tasks_NH, transitions, switch_prob, int(seeds[0]))

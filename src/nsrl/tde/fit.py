@@ -90,7 +90,8 @@ def fit_tde(
             ns = as_nonstationary(env)
             with bars.task("tde collect", cfg.tasks, unit="tasks", lines=10) as bar:
                 data = collect_task_data(ns, cfg.tasks, cfg.transitions, seed,
-                                         on_task=lambda i: bar.advance(1), switch_prob=cfg.task_switch_prob)
+                                         on_task=lambda i: bar.advance(1), switch_prob=cfg.task_switch_prob,
+                                         sampling=cfg.task_sampling)
             ns.set_task(None)
         seconds["collect"] = time.perf_counter() - t0
         model, report = _fit_on_data(data, cfg, seed, rng, bars, seconds, env, restart_models)

@@ -159,9 +159,14 @@ def check_unchanged(run: SweepRun) -> None:
     ours["train"]["steps"] = theirs["train"]["steps"] = 0
     # A run made before a key existed keeps the value it was made with (it resumes so).
     for name in added_keys_missing(run.out / "config.toml"):
-        section, key = name.split(".")
-        if section in ours and section in theirs:
-            ours[section][key] = theirs[section][key]
+        *tables, key = name.split(".")
+        a, b = ours, theirs
+        for t in tables:
+            a, b = a.get(t), b.get(t)
+            if not isinstance(a, dict) or not isinstance(b, dict):
+                break
+        else:
+            a[key] = b[key]
     if ours != theirs or run.config.train.steps < saved.train.steps:
         raise UsageError(f"{run.out} holds a run with other settings than this sweep gives it; sweep into"
                          " a new --out (or remove that run folder)")
