@@ -635,5 +635,5 @@ def test_stratified_tasks_fill_the_hidden_space_uniform_ones_may_leave_holes() -
     strat = draw_tasks(env, 8, np.random.default_rng(3), "stratified")
     assert np.array_equal(strat, draw_tasks(env, 8, np.random.default_rng(3), "stratified"))
     assert np.all((strat >= env.hidden_low) & (strat <= env.hidden_high))
-    with pytest.raises(UsageError, match="task_sampling must be one of uniform|stratified"):
+    with pytest.raises(UsageError, match=r"task_sampling must be one of uniform\|stratified"):
         config_from_dict({"task_sampling": "grid"})
