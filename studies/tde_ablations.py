@@ -45,6 +45,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "ae_lr=3e-3": {"ae_lr": 3e-3},
     "switch": {"task_switch_prob": 0.1},
     "switch+ae_steps=8000": {"task_switch_prob": 0.1, "ae_steps": 8000},
+    "stratified": {"task_sampling": "stratified"},
 }
 
 
@@ -72,7 +73,8 @@ def run_variant(name: str, seed: int, args: argparse.Namespace) -> dict[str, Any
         "variant": name, "env": args.env, "hidden": args.hidden, "fit_seed": seed,
         "fit_s": round(fit_s, 1), "env_steps": report["env_steps"], "probe_tasks": args.probe_tasks,
         "probe_transitions": args.probe_transitions, "probe_seeds": args.probe_seeds,
-        **{k: [round(p[k], 4) for p in probes] for k in ("r2_v", "r2_u", "r2_v_task_mean", "r2_u_beyond_s")},
+        **{k: [round(p[k], 4) for p in probes]
+           for k in ("r2_v", "r2_v_knn", "r2_u", "r2_v_task_mean", "r2_u_beyond_s")},
         "r2_v_ci95": [[round(x, 4) for x in p["r2_v_ci95"]] for p in probes],
         "quality": {k: round(v, 4) for k, v in report["quality"].items()}, **changing,
     }
