@@ -2,7 +2,9 @@
 
 For each fit seed: ``fit_tde`` with ``restarts = R`` (``--restarts``): the fit's own collection and
 CycleGAN pairs, then the auto-encoder R times from fresh initialisations on the same pairs
-(restart 0 is exactly today's fit, ``nsrl tde fit --seed S``). Each restart's model is probed
+(restart 0 is exactly today's fit, ``nsrl tde fit --seed S``); or with ``fits = F`` (``--fits``): F
+independent whole fits (fit 0 is today's fit), of which the fit keeps the one with the highest
+``v_task_share`` on fresh tasks. Each candidate model is probed
 against the true hidden values (linear and nearest-neighbour probes, two probe seeds), beside the
 criteria the fit itself computes without true values (:func:`nsrl.tde.fit.restart_scores`, on
 ``check_tasks`` fresh fixed tasks of its own):
@@ -48,27 +50,30 @@ CHECK_SALT = 0xC4EC  # the criteria's fresh tasks differ from the fit's and the 
 
 
 def fit_seed(seed: int, cfg: TDEConfig, args: argparse.Namespace) -> list[dict[str, Any]]:
-    """Every restart of the fit of ``seed`` (``fit_tde`` with ``restarts``), probed."""
+    """Every candidate of the fit of ``seed`` (``fit_tde`` with ``restarts`` or ``fits``), probed."""
     env = make_env(args.env, hidden=args.hidden or None)
     t0 = time.perf_counter()
-    models: list[TDEModel] = []
-    _, report = fit_tde(env, replace(cfg, restarts=args.restarts), seed=seed, progress=False,
-                        restart_models=models)
+    restarts: list[TDEModel] = []
+    fits: list[TDEModel] = []
+    _, report = fit_tde(env, replace(cfg, restarts=args.restarts, fits=args.fits), seed=seed, progress=False,
+                        restart_models=restarts, fit_models=fits)
     fit_s = time.perf_counter() - t0
     env.close()
+    models, scores = (fits, report["fits"]) if args.fits > 1 else (restarts, report["restarts"])
     probe_env = make_env(args.env, hidden=args.hidden or None)
     models_dir = args.models or args.out / "models"
     models_dir.mkdir(parents=True, exist_ok=True)
     rows = []
-    for r, (model, scores) in enumerate(zip(models, report["restarts"], strict=True)):
-        model.save(models_dir / f"{args.env.replace('/', '_')}-s{seed}-r{r}.pt")
+    kind = "fit" if args.fits > 1 else "restart"
+    for r, (model, score) in enumerate(zip(models, scores, strict=True)):
+        model.save(models_dir / f"{args.env.replace('/', '_')}-s{seed}-{kind[0]}{r}.pt")
         probes = [probe(model, probe_env, tasks=args.probe_tasks, transitions=args.probe_transitions, seed=p)
                   for p in args.probe_seeds]
         rows.append({
-            "env": args.env, "fit_seed": seed, "restart": r, "fit_s": round(fit_s, 1),
+            "env": args.env, "fit_seed": seed, kind: r, "fit_s": round(fit_s, 1),
             "probe_seeds": args.probe_seeds,
             **{k: [round(p[k], 4) for p in probes] for k in ("r2_v", "r2_v_knn", "r2_u", "r2_v_task_mean")},
-            **{k: round(v, 4) for k, v in scores.items()}, "git": git_sha(),
+            **{k: (round(v, 4) if isinstance(v, float) else v) for k, v in score.items()}, "git": git_sha(),
         })
     probe_env.close()
     return rows
@@ -87,33 +92,35 @@ def criterion(row: dict[str, Any], name: str) -> float:
 
 
 def summary(rows: list[dict[str, Any]]) -> str:
-    lines = ["| fit seed | restart | r2_v (probe seeds) | r2_v_knn | r2_v task means | r2_u | v_task_share"
-             " | v_linear | consensus |", "|---|---|---|---|---|---|---|---|---|"]
+    kind = "fit" if "fit" in rows[0] else "restart"
+    criteria = [c for c in CRITERIA if c in rows[0]]
+    lines = [f"| fit seed | {kind} | r2_v (probe seeds) | r2_v_knn | r2_v task means | r2_u | "
+             + " | ".join(criteria) + " |", "|---|---|---|---|---|---|" + "---|" * len(criteria)]
     for r in rows:
-        lines.append(f"| {r['fit_seed']} | {r['restart']} | {', '.join(f'{x:.2f}' for x in r['r2_v'])} |"
+        lines.append(f"| {r['fit_seed']} | {r[kind]} | {', '.join(f'{x:.2f}' for x in r['r2_v'])} |"
                      f" {statistics.fmean(r['r2_v_knn']):.2f} | {statistics.fmean(r['r2_v_task_mean']):.2f} |"
-                     f" {statistics.fmean(r['r2_u']):.2f} | {r['v_task_share']:.3f} | {r['v_linear']:.3f} |"
-                     f" {r['consensus']:.3f} |")
+                     f" {statistics.fmean(r['r2_u']):.2f} | "
+                     + " | ".join(f"{r[c]:.3f}" for c in criteria) + " |")
     truth = [statistics.fmean(r["r2_v"]) for r in rows]
     lines.append("")
     lines.append(f"Spearman with the probe's r2_v over {len(rows)} models: " + ", ".join(
-        f"{c} {spearman([criterion(r, c) for r in rows], truth):+.2f}" for c in CRITERIA))
+        f"{c} {spearman([criterion(r, c) for r in rows], truth):+.2f}" for c in criteria))
     seeds = sorted({r["fit_seed"] for r in rows})
-    picked = {c: [] for c in CRITERIA}
+    picked = {c: [] for c in criteria}
     default = []
     for s in seeds:
         group = [r for r in rows if r["fit_seed"] == s]
         default.append(statistics.fmean(group[0]["r2_v"]))
-        for c in CRITERIA:
+        for c in criteria:
             best = max(group, key=lambda r, c=c: criterion(r, c))
             picked[c].append(statistics.fmean(best["r2_v"]))
     lines.append("")
-    lines.append(f"Per fit seed ({', '.join(map(str, seeds))}), the probe's r2_v of the restart each"
-                 " criterion picks (restart 0 = today's fit):")
+    lines.append(f"Per fit seed ({', '.join(map(str, seeds))}), the probe's r2_v of the {kind} each"
+                 f" criterion picks ({kind} 0 = today's fit):")
     lines.append("")
     lines.append("| pick | " + " | ".join(map(str, seeds)) + " | worst | mean |")
     lines.append("|---|" + "---|" * (len(seeds) + 2))
-    for name, vals in (("restart 0", default), *picked.items()):
+    for name, vals in ((f"{kind} 0", default), *picked.items()):
         lines.append(f"| {name} | " + " | ".join(f"{v:.2f}" for v in vals)
                      + f" | {min(vals):.2f} | {statistics.fmean(vals):.2f} |")
     return "\n".join(lines)
@@ -126,7 +133,9 @@ def main() -> None:
     ap.add_argument("--hidden", action="append", metavar="NAME=LOW:HIGH")
     ap.add_argument("--set", action="append", metavar="KEY=VALUE", help="TDE fit settings")
     ap.add_argument("--fit-seeds", type=int, nargs="+", required=True)
-    ap.add_argument("--restarts", type=int, default=3)
+    ap.add_argument("--restarts", type=int, default=1, help="auto-encoder restarts on one fit's pairs")
+    ap.add_argument("--fits", type=int, default=1, help="independent whole fits (fits > 1: the kept one"
+                    " has the highest v_task_share)")
     ap.add_argument("--probe-seeds", type=int, nargs="+", default=[17, 23])
     ap.add_argument("--probe-tasks", type=int, default=200)
     ap.add_argument("--probe-transitions", type=int, default=100)
@@ -134,8 +143,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True, help="a folder: rows.jsonl (appended), summary.md")
     ap.add_argument("--models", type=Path, help="where the models go (default OUT/models; megabytes each)")
     args = ap.parse_args()
-    if args.restarts < 2 or args.threads < 1:
-        ap.error("need --restarts >= 2, --threads >= 1")
+    if args.threads < 1 or min(args.restarts, args.fits) < 1 or (args.restarts > 1) == (args.fits > 1):
+        ap.error("give --restarts R or --fits F (one of them at least 2, the other 1), --threads >= 1")
     if any(x < 0 for x in [*args.fit_seeds, *args.probe_seeds]):
         ap.error("--fit-seeds and --probe-seeds must be >= 0")
     try:
@@ -143,7 +152,7 @@ def main() -> None:
         make_env(args.env, hidden=args.hidden or None).close()
     except UsageError as e:
         ap.error(str(e))
-    if not cfg.cyclegan:
+    if not cfg.cyclegan and args.restarts > 1:
         ap.error("this study restarts the auto-encoder on CycleGAN pairs; keep cyclegan = true")
     torch.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -163,9 +172,10 @@ def main() -> None:
     rows = [r for r in rows if r["fit_seed"] in args.fit_seeds]
     text = summary(rows)
     (args.out / "summary.md").write_text(
-        f"# {args.env}: TDE fits with {args.restarts} auto-encoder restarts\n\n"
+        f"# {args.env}: TDE fits, {args.restarts} auto-encoder restarts, {args.fits} independent fits\n\n"
         f"`python studies/fit_restarts.py --env {args.env} --fit-seeds {' '.join(map(str, args.fit_seeds))}"
-        f" --restarts {args.restarts}`, git {git_sha()}\n\n{text}\n")
+        f" --restarts {args.restarts} --fits {args.fits} {' '.join('--set ' + x for x in args.set or [])}`,"
+        f" git {git_sha()}\n\n{text}\n")
     print(text)
 
 

@@ -73,8 +73,9 @@ def test_studies_refuse_bad_input_in_one_line(tmp_path):
         ("studies/minitaur_gap.py", ["--env-kwarg", "reference_lift=0.2"], "set the reference themselves"),
         ("studies/minitaur_gap.py", ["--seed", -1], "--seed >= 0"),
         ("studies/fit_restarts.py", ["--fit-seeds", 1, "--restarts", 1, "--out", tmp_path / "fr"],
-         "need --restarts >= 2"),
-        ("studies/fit_restarts.py", ["--fit-seeds", 1, "--set", "cyclegan=false", "--out", tmp_path / "fr"],
+         "give --restarts R or --fits F"),
+        ("studies/fit_restarts.py", ["--fit-seeds", 1, "--restarts", 3, "--set", "cyclegan=false",
+                                     "--out", tmp_path / "fr"],
          "keep cyclegan = true"),
     ]
     for path, args, message in cases:

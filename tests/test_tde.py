@@ -637,3 +637,25 @@ def test_stratified_tasks_fill_the_hidden_space_uniform_ones_may_leave_holes() -
     assert np.all((strat >= env.hidden_low) & (strat <= env.hidden_high))
     with pytest.raises(UsageError, match=r"task_sampling must be one of uniform\|stratified"):
         config_from_dict({"task_sampling": "grid"})
+
+
+def test_independent_fits_keep_the_one_whose_v_tells_fresh_tasks_apart_best() -> None:
+    from nsrl.tde.fit import fit_seed
+
+    tiny = {"tasks": 4, "transitions": 100, "gan_steps": 5, "ae_steps": 30, "ae_layers": [16],
+            "gen_layers": [16], "disc_layers": [16], "check_tasks": 10}
+    env = make_env("nsrl/Nav2D-v0")
+    plain, plain_report = fit_tde(env, config_from_dict(tiny), seed=3, progress=False)
+    models: list = []
+    kept, report = fit_tde(env, config_from_dict({**tiny, "fits": 3}), seed=3, progress=False,
+                           fit_models=models)
+    assert len(models) == 3 and kept is models[report["fit"]]
+    a, b = plain.state_dict(), models[0].state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)  # fit 0 is the fit of the seed itself
+    assert [f["seed"] for f in report["fits"]] == [3, fit_seed(3, 1), fit_seed(3, 2)]
+    shares = [f["v_task_share"] for f in report["fits"]]
+    assert report["fit"] == int(np.argmax(shares)) and len(set(shares)) == 3
+    assert report["env_steps"] == 3 * plain_report["env_steps"]  # every fit's collection counts
+    with pytest.raises(UsageError, match="collects each fit's own transitions"):
+        fit_tde(env, config_from_dict({**tiny, "fits": 2}), seed=3, progress=False,
+                data=collect_task_data(env, 4, 100, 3))

@@ -124,6 +124,11 @@ class TDEConfig:
     ``dec(u', 0)``, which is scale-free but leaves ``u`` itself free to keep the task)."""
     log_every: int = 50
     """Steps between logged (window-averaged) losses in the report."""
+    fits: int = 1
+    """Not in the paper. Independent fits (each its own fixed tasks, transitions, CycleGAN pairs and
+    auto-encoder; fit 0 is the fit of the seed itself); the fit keeps the one whose ``v`` tells
+    ``check_tasks`` fresh fixed tasks apart best (``v_task_share``, which needs no true values).
+    Each costs a whole fit (``docs/tde.md``, "Restarts and task coverage")."""
     restarts: int = 1
     """Not in the paper. Auto-encoders trained on the same CycleGAN pairs from fresh
     initialisations; the fit keeps the one ``select`` ranks first (``docs/tde.md``, "Restarts").
@@ -171,7 +176,7 @@ class TDEConfig:
 
     def _check_ints(self) -> None:
         for f in ("tasks", "transitions", "gan_steps", "ae_steps", "batch_size", "u_dim", "log_every",
-                  "restarts", "check_tasks"):
+                  "restarts", "check_tasks", "fits"):
             value = getattr(self, f)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise UsageError(f"TDE config {f} must be a positive integer, got {value!r}")
@@ -190,7 +195,7 @@ class TDEConfig:
     #: Keys added after runs were made, with the value such a run was made with (a run folder's
     #: saved ``[tde.fit]`` without them resumes as it began; ``experiments.config.fill_added_keys``).
     ADDED_KEYS: ClassVar[dict[str, Any]] = {"task_sampling": "uniform", "restarts": 1, "select": "v_linear",
-                                            "check_tasks": 40}
+                                            "check_tasks": 40, "fits": 1}
 
     #: Keys of earlier versions, read as their new names (config files and run folders stay loadable).
     RENAMED_KEYS: ClassVar[dict[str, str]] = {

@@ -24,6 +24,7 @@ repeatable.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any, TextIO
 
 import numpy as np
@@ -57,6 +58,7 @@ def fit_tde(
     stream: TextIO | None = None,
     data: TaskData | None = None,
     restart_models: list[TDEModel] | None = None,
+    fit_models: list[TDEModel] | None = None,
 ) -> tuple[TDEModel, dict[str, Any]]:
     """Fit TDE on ``env`` (an nsrl non-stationary env, or a callable making one): Algorithm 1.
 
@@ -70,6 +72,8 @@ def fit_tde(
         data: already collected transitions (skips phase 1; ``cfg.tasks``/``transitions`` unused).
         restart_models: with ``cfg.restarts > 1``, every restart's model is appended here (restart
             0 first), the chosen one among them.
+        fit_models: with ``cfg.fits > 1``, every independent fit's model is appended here (fit 0,
+            today's fit of ``seed``, first).
 
     Returns:
         ``(model, report)``; ``report["losses"]`` maps ``"gan/<term>"``, ``"ae/<term>"`` to lists of
@@ -77,9 +81,13 @@ def fit_tde(
         report also holds ``env_steps``, the tasks, the pairs, seconds per phase, the config and
         ``quality``: :func:`~nsrl.tde.quality.fit_quality` on the fit's own transitions (how well
         ``v`` tells its tasks apart, without true hidden values). With ``cfg.restarts > 1`` also
-        ``restarts`` (each restart's :func:`restart_scores`) and ``restart`` (the one kept).
+        ``restarts`` (each restart's :func:`restart_scores`) and ``restart`` (the one kept); with
+        ``cfg.fits > 1`` the kept fit's report, with ``fits`` (each fit's seed and score) and
+        ``fit`` (the one kept), its ``env_steps`` and ``seconds`` those of all fits together.
     """
     cfg = cfg or TDEConfig()
+    if cfg.fits > 1:
+        return _best_of_fits(env, cfg, seed, progress, stream, data, restart_models, fit_models)
     bars = Display(stream, enabled=progress)
     seconds: dict[str, float] = {}
     with torch.random.fork_rng(devices=[]):
@@ -140,6 +148,40 @@ def new_model(data: TaskData, cfg: TDEConfig) -> TDEModel:
                      data.hidden_names, delta_next=cfg.delta_next, split_encoder=cfg.split_encoder)
     model.normalizer.fit(data.tau_NMT.reshape(-1, data.tau_NMT.shape[-1]))
     return model
+
+
+def fit_seed(seed: int, k: int) -> int:
+    """The seed of independent fit ``k`` of a fit seeded ``seed`` (fit 0 is ``seed`` itself)."""
+    return int(seed) if k == 0 else int(np.random.default_rng([int(seed), 0xF175, k]).integers(0, 2**31 - 1))
+
+
+def _best_of_fits(
+    env: EnvSource, cfg: TDEConfig, seed: int, progress: bool, stream: TextIO | None, data: TaskData | None,
+    restart_models: list[TDEModel] | None, fit_models: list[TDEModel] | None,
+) -> tuple[TDEModel, dict[str, Any]]:
+    """``cfg.fits`` independent fits (each its own tasks, transitions, pairs and auto-encoder), the one
+    whose ``v`` tells fresh fixed tasks apart best (``v_task_share``, no true values) kept."""
+    if data is not None:
+        raise UsageError("TDE fits > 1 collects each fit's own transitions; give the env, not data")
+    one = replace(cfg, fits=1)
+    models, reports = [], []
+    for k in range(cfg.fits):
+        model, report = fit_tde(env, one, fit_seed(seed, k), progress, stream, None, restart_models)
+        models.append(model)
+        reports.append(report)
+    ns = as_nonstationary(env)
+    check = collect_task_data(ns, cfg.check_tasks, 100, int(seed) * 7919 + CHECK_SALT)
+    ns.set_task(None)
+    shares = [fit_quality(m, check.tau_NMT, seed)["v_task_share"] for m in models]
+    best = int(np.argmax(shares))
+    report = {**reports[best], "config": config_dict(cfg), "fit": best,
+              "fits": [{"seed": fit_seed(seed, k), "v_task_share": shares[k]} for k in range(cfg.fits)],
+              "env_steps": sum(r["env_steps"] for r in reports),
+              "seconds": {phase: sum(r["seconds"].get(phase, 0.0) for r in reports)
+                          for phase in reports[0]["seconds"]}}
+    if fit_models is not None:
+        fit_models.extend(models)
+    return models[best], report
 
 
 def _pairs(
