@@ -125,6 +125,10 @@ def _print_fit_summary(report: dict[str, Any], out: Path) -> None:
               f" by {select}: "
               + "; ".join(f"{k}: " + ", ".join(f"{s[k]:.3f}" for s in report["restarts"])
                           for k in ("v_linear", "consensus", "v_task_share")))
+    if "fits" in report:
+        print(f"  {len(report['fits'])} independent fits, kept fit {report['fit']} by v_task_share on"
+              " fresh tasks: "
+              + ", ".join(f"{f['v_task_share']:.3f}" for f in report["fits"]))
     print(f"wrote {out}")
 
 
