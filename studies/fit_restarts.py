@@ -34,8 +34,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
+from scipy.stats import spearmanr
 
 from nsrl.cli.args import key_values
 from nsrl.envs import make_env
@@ -45,8 +45,6 @@ from nsrl.tde.config import TDEConfig
 from nsrl.tde.fit import config_from_dict, fit_tde
 from nsrl.tde.networks import TDEModel
 from nsrl.tde.probe import probe
-
-CHECK_SALT = 0xC4EC  # the criteria's fresh tasks differ from the fit's and the probe's
 
 
 def fit_seed(seed: int, cfg: TDEConfig, args: argparse.Namespace) -> list[dict[str, Any]]:
@@ -79,16 +77,7 @@ def fit_seed(seed: int, cfg: TDEConfig, args: argparse.Namespace) -> list[dict[s
     return rows
 
 
-def spearman(a: list[float], b: list[float]) -> float:
-    ra, rb = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
-    return float(np.corrcoef(ra, rb)[0, 1])
-
-
 CRITERIA = ("v_task_share", "v_linear", "consensus")
-
-
-def criterion(row: dict[str, Any], name: str) -> float:
-    return -row[name[4:]] if name.startswith("neg_") else row[name]
 
 
 def summary(rows: list[dict[str, Any]]) -> str:
@@ -104,7 +93,7 @@ def summary(rows: list[dict[str, Any]]) -> str:
     truth = [statistics.fmean(r["r2_v"]) for r in rows]
     lines.append("")
     lines.append(f"Spearman with the probe's r2_v over {len(rows)} models: " + ", ".join(
-        f"{c} {spearman([criterion(r, c) for r in rows], truth):+.2f}" for c in criteria))
+        f"{c} {spearmanr([r[c] for r in rows], truth).statistic:+.2f}" for c in criteria))
     seeds = sorted({r["fit_seed"] for r in rows})
     picked = {c: [] for c in criteria}
     default = []
@@ -112,7 +101,7 @@ def summary(rows: list[dict[str, Any]]) -> str:
         group = [r for r in rows if r["fit_seed"] == s]
         default.append(statistics.fmean(group[0]["r2_v"]))
         for c in criteria:
-            best = max(group, key=lambda r, c=c: criterion(r, c))
+            best = max(group, key=lambda r, c=c: r[c])
             picked[c].append(statistics.fmean(best["r2_v"]))
     lines.append("")
     lines.append(f"Per fit seed ({', '.join(map(str, seeds))}), the probe's r2_v of the {kind} each"

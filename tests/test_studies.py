@@ -72,6 +72,7 @@ def test_studies_refuse_bad_input_in_one_line(tmp_path):
         ("studies/minitaur_gap.py", ["--env-kwarg", "stiffness=3"], "unexpected keyword argument"),
         ("studies/minitaur_gap.py", ["--env-kwarg", "reference_lift=0.2"], "set the reference themselves"),
         ("studies/minitaur_gap.py", ["--seed", -1], "--seed >= 0"),
+        ("studies/pack_bits.py", ["--seeds", 1], "--seeds >= 2"),
         ("studies/fit_restarts.py", ["--fit-seeds", 1, "--restarts", 1, "--out", tmp_path / "fr"],
          "give --restarts R or --fits F"),
         ("studies/fit_restarts.py", ["--fit-seeds", 1, "--restarts", 3, "--set", "cyclegan=false",
@@ -132,3 +133,9 @@ def test_fit_restarts_keeps_todays_fit_as_restart_0_and_scores_every_restart(tmp
     assert all(torch.equal(t, saved[k]) for k, t in model.state_dict().items())  # restart 0 = the fit
     rerun = script("studies/fit_restarts.py", "--fit-seeds", 3, "--restarts", 3, *tiny, "--out", out)
     assert "fit seed 3:" not in rerun.stdout  # done seeds are skipped
+
+
+def test_pack_bits_finds_no_differing_shape_at_one_thread_and_a_minibatch_of_16():
+    out = script("studies/pack_bits.py", "--threads", 1, "--inputs", 5, 6, "--actions", 1, "--hidden", 16,
+                 "--batch", 16).stdout
+    assert "0 of 2 (inputs, actions) shapes differ" in out

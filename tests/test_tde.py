@@ -595,11 +595,15 @@ def test_the_knn_probe_reads_a_bent_code_the_linear_probe_misses_out_of_fold() -
     np.testing.assert_allclose(crossfit_knn(bent, y2, 5)[0], crossfit_knn(bent, y_NMH, 5)[0])
 
 
+#: A fit of seconds (for the tests of restarts and independent fits: what is kept, not how good).
+TINY_FIT = {"tasks": 4, "transitions": 100, "gan_steps": 5, "ae_steps": 30, "ae_layers": [16],
+            "gen_layers": [16], "disc_layers": [16], "check_tasks": 10}
+
+
 def test_restarts_keep_the_auto_encoder_their_criterion_ranks_first_restart_0_being_todays_fit() -> None:
     from nsrl.tde.fit import restart_scores
 
-    tiny = {"tasks": 4, "transitions": 100, "gan_steps": 5, "ae_steps": 30, "ae_layers": [16],
-            "gen_layers": [16], "disc_layers": [16], "check_tasks": 10}
+    tiny = TINY_FIT
     env = make_env("nsrl/Nav2D-v0")
     plain, _ = fit_tde(env, config_from_dict(tiny), seed=3, progress=False)
     models: list = []
@@ -642,8 +646,7 @@ def test_stratified_tasks_fill_the_hidden_space_uniform_ones_may_leave_holes() -
 def test_independent_fits_keep_the_one_whose_v_tells_fresh_tasks_apart_best() -> None:
     from nsrl.tde.fit import fit_seed
 
-    tiny = {"tasks": 4, "transitions": 100, "gan_steps": 5, "ae_steps": 30, "ae_layers": [16],
-            "gen_layers": [16], "disc_layers": [16], "check_tasks": 10}
+    tiny = TINY_FIT
     env = make_env("nsrl/Nav2D-v0")
     plain, plain_report = fit_tde(env, config_from_dict(tiny), seed=3, progress=False)
     models: list = []

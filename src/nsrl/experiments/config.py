@@ -251,11 +251,10 @@ def _added_keys(data: dict[str, Any]) -> list[tuple[str, dict[str, Any], dict[st
         if not isinstance(section, dict) or cls is None:
             continue
         out.append((key, section, getattr(cls, "ADDED_KEYS", {})))
-        for f in dataclasses.fields(cls):
-            sub = section.get(f.name)
-            if isinstance(sub, dict) and dataclasses.is_dataclass(f.default_factory
-                                                                  if callable(f.default_factory) else None):
-                out.append((f"{key}.{f.name}", sub, getattr(f.default_factory, "ADDED_KEYS", {})))
+        for f in dataclasses.fields(cls):  # its tables: fields whose default is a config class
+            table, kind = section.get(f.name), f.default_factory
+            if isinstance(table, dict) and isinstance(kind, type) and dataclasses.is_dataclass(kind):
+                out.append((f"{key}.{f.name}", table, getattr(kind, "ADDED_KEYS", {})))
     return out
 
 

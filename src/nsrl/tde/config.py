@@ -34,7 +34,7 @@ class TDEConfig:
     task_sampling: str = "uniform"
     """How the N fixed tasks are drawn over the hidden bounds: ``uniform`` (i.i.d., Algorithm 1 as
     written) or ``stratified`` (not in the paper: a space-filling Latin hypercube, each task still
-    uniform; :func:`~nsrl.tde.data.draw_tasks`). ``docs/tde.md``, "Restarts and task coverage"."""
+    uniform; :func:`~nsrl.tde.data.draw_tasks`). ``docs/tde.md``, "Failed fits"."""
     task_switch_prob: float = 0.1
     """Not in the paper. 0: each fixed task is collected on its own (Algorithm 1 as written; an
     agent's ``tde.paper = true`` forces it). Above 0 (default 0.1, the change probability of
@@ -128,10 +128,10 @@ class TDEConfig:
     """Not in the paper. Independent fits (each its own fixed tasks, transitions, CycleGAN pairs and
     auto-encoder; fit 0 is the fit of the seed itself); the fit keeps the one whose ``v`` tells
     ``check_tasks`` fresh fixed tasks apart best (``v_task_share``, which needs no true values).
-    Each costs a whole fit (``docs/tde.md``, "Restarts and task coverage")."""
+    Each costs a whole fit (``docs/tde.md``, "Failed fits")."""
     restarts: int = 1
     """Not in the paper. Auto-encoders trained on the same CycleGAN pairs from fresh
-    initialisations; the fit keeps the one ``select`` ranks first (``docs/tde.md``, "Restarts").
+    initialisations; the fit keeps the one ``select`` ranks first (``docs/tde.md``, "Failed fits").
     Each restart costs one auto-encoder phase (about 90 s of a default Nav2D fit's 160 s)."""
     select: str = "v_linear"
     """How the fit picks among ``restarts``, from fresh fixed tasks of its own (task identity

@@ -169,10 +169,8 @@ def _best_of_fits(
         model, report = fit_tde(env, one, fit_seed(seed, k), progress, stream, None, restart_models)
         models.append(model)
         reports.append(report)
-    ns = as_nonstationary(env)
-    check = collect_task_data(ns, cfg.check_tasks, 100, int(seed) * 7919 + CHECK_SALT)
-    ns.set_task(None)
-    shares = [fit_quality(m, check.tau_NMT, seed)["v_task_share"] for m in models]
+    check = check_transitions(env, cfg, seed)
+    shares = [fit_quality(m, check, seed)["v_task_share"] for m in models]
     best = int(np.argmax(shares))
     report = {**reports[best], "config": config_dict(cfg), "fit": best,
               "fits": [{"seed": fit_seed(seed, k), "v_task_share": shares[k]} for k in range(cfg.fits)],
@@ -233,15 +231,22 @@ def _train_on_data(
 CHECK_SALT = 0xC4EC
 
 
+def check_transitions(env: EnvSource, cfg: TDEConfig, seed: int) -> np.ndarray:
+    """``cfg.check_tasks`` fresh fixed tasks x 100 random-policy transitions (raw ``tau_NMT``), on
+    which restarts and independent fits are scored; their seed is salted, so they are neither the
+    fit's tasks nor a probe's."""
+    ns = as_nonstationary(env)
+    check = collect_task_data(ns, cfg.check_tasks, 100, int(seed) * 7919 + CHECK_SALT)
+    ns.set_task(None)
+    return check.tau_NMT
+
+
 def restart_scores(models: list[TDEModel], env: EnvSource, cfg: TDEConfig, seed: int
                    ) -> list[dict[str, float]]:
     """Each restart's criteria (:mod:`nsrl.tde.quality`) on ``cfg.check_tasks`` fresh fixed tasks of
     100 random-policy transitions: ``v_linear``, ``v_task_share`` and, with three or more,
     ``consensus``. Needs only the tasks' identity."""
-    ns = as_nonstationary(env)
-    check = collect_task_data(ns, cfg.check_tasks, 100, int(seed) * 7919 + CHECK_SALT)
-    ns.set_task(None)
-    tau = check.tau_NMT
+    tau = check_transitions(env, cfg, seed)
     vs = [encode_all(m, tau.reshape(-1, tau.shape[-1]))[1].reshape(*tau.shape[:2], -1) for m in models]
     agree = consensus(vs) if len(models) >= 3 else [float("nan")] * len(models)
     return [{"v_linear": v_linear(m, tau), "v_task_share": fit_quality(m, tau, seed)["v_task_share"],

@@ -70,17 +70,16 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
             for r in runs:
                 check_unchanged(r)
                 unique.setdefault(r.out, r)
-    # Figure by figure (each is written as soon as its runs end), and within one seed by seed (grid
-    # order within a seed): a campaign stopped anywhere holds whole seeds of a figure's groups, so
-    # its contrasts can be paired by seed.
-    first = {out: i for i, out in enumerate(unique)}
+    # Figure by figure (each is written as soon as its runs end), and within one seed by seed (the
+    # sort is stable: grid order within a seed): a campaign stopped anywhere holds whole seeds of a
+    # figure's groups, so its contrasts can be paired by seed.
     figure_of = {}
     for k, panels in enumerate(layout.values()):
         for runs in panels.values():
             for r in runs:
                 figure_of.setdefault(r.out, k)
     unique = dict(sorted(only_agents(unique, agents).items(),
-                         key=lambda kv: (figure_of[kv[0]], kv[1].config.train.seed, first[kv[0]])))
+                         key=lambda kv: (figure_of[kv[0]], kv[1].config.train.seed)))
     for fig, panels in layout.items():
         for panel, runs in panels.items():
             path = sweep_file(config_dir, budget, fig, panel)
