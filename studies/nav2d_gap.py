@@ -105,15 +105,21 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "changing current (dynamics=high, uncertainty=high)": {"dynamics": "high", "uncertainty": "high"},
     "fixed current 0": {"task": [0.0, 0.0]},
 }
+# Fig. 4's six cells (``--grid``): does the current matter at each of the paper's settings?
+GRID: dict[str, dict[str, Any]] = {
+    f"dynamics={d}, uncertainty={u}": {"dynamics": d, "uncertainty": u}
+    for d in ("low", "high") for u in ("low", "mid", "high")
+}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--grid", action="store_true", help="Fig. 4's six (dynamics, uncertainty) cells")
     args = ap.parse_args()
     print(f"{'setting':<52} {'planner':<11} {'return':>7} {'success':>8} {'collide':>8} {'length':>7}")
-    for name, kw in SETTINGS.items():
+    for name, kw in (GRID if args.grid else SETTINGS).items():
         for privileged in (True, False):
             t0 = time.perf_counter()
             m = evaluate(privileged, args.episodes, args.seed, **kw)
