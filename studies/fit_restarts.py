@@ -42,7 +42,7 @@ from nsrl.envs import make_env
 from nsrl.errors import OneLineParser, UsageError, run_script
 from nsrl.experiments.provenance import git_sha
 from nsrl.tde.config import TDEConfig
-from nsrl.tde.fit import config_from_dict, fit_tde
+from nsrl.tde.fit import config_from_dict, fit_tde, restart_scores
 from nsrl.tde.networks import TDEModel
 from nsrl.tde.probe import probe
 
@@ -53,16 +53,21 @@ def fit_seed(seed: int, cfg: TDEConfig, args: argparse.Namespace) -> list[dict[s
     t0 = time.perf_counter()
     restarts: list[TDEModel] = []
     fits: list[TDEModel] = []
-    _, report = fit_tde(env, replace(cfg, restarts=args.restarts, fits=args.fits), seed=seed, progress=False,
-                        restart_models=restarts, fit_models=fits)
+    model, report = fit_tde(env, replace(cfg, restarts=args.restarts, fits=args.fits), seed=seed,
+                            progress=False, restart_models=restarts, fit_models=fits)
     fit_s = time.perf_counter() - t0
+    if args.fits > 1:
+        models, scores = fits, report["fits"]
+    elif args.restarts > 1:
+        models, scores = restarts, report["restarts"]
+    else:  # one plain fit: its criteria on the check tasks a restart would be scored on
+        models, scores = [model], restart_scores([model], env, cfg, seed)
     env.close()
-    models, scores = (fits, report["fits"]) if args.fits > 1 else (restarts, report["restarts"])
     probe_env = make_env(args.env, hidden=args.hidden or None)
     models_dir = args.models or args.out / "models"
     models_dir.mkdir(parents=True, exist_ok=True)
     rows = []
-    kind = "fit" if args.fits > 1 else "restart"
+    kind = "restart" if args.restarts > 1 else "fit"
     for r, (model, score) in enumerate(zip(models, scores, strict=True)):
         model.save(models_dir / f"{args.env.replace('/', '_')}-s{seed}-{kind[0]}{r}.pt")
         probes = [probe(model, probe_env, tasks=args.probe_tasks, transitions=args.probe_transitions, seed=p)
@@ -132,8 +137,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True, help="a folder: rows.jsonl (appended), summary.md")
     ap.add_argument("--models", type=Path, help="where the models go (default OUT/models; megabytes each)")
     args = ap.parse_args()
-    if args.threads < 1 or min(args.restarts, args.fits) < 1 or (args.restarts > 1) == (args.fits > 1):
-        ap.error("give --restarts R or --fits F (one of them at least 2, the other 1), --threads >= 1")
+    if args.threads < 1 or min(args.restarts, args.fits) < 1 or (args.restarts > 1 and args.fits > 1):
+        ap.error("give --restarts R or --fits F (not both above 1; both 1 probes plain fits), --threads >= 1")
     if any(x < 0 for x in [*args.fit_seeds, *args.probe_seeds]):
         ap.error("--fit-seeds and --probe-seeds must be >= 0")
     try:

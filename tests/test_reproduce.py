@@ -80,6 +80,33 @@ def test_gain_and_drop_are_the_papers_percentages_with_intervals_that_hold_the_p
     assert "agent=c" in missing["missing"][0] and verdict(claim, missing).startswith("not measured")
 
 
+def test_a_claim_is_paired_by_seed_and_its_verdict_uses_the_paired_interval():
+    # b is a's seed plus 0.5, up to a small wobble: the seeds spread both groups widely.
+    base = [0.0, 4.0, 1.0, 6.0, 2.0, 8.0, 3.0, 5.0]
+    wobble = [0.1, -0.1, 0.05, -0.05, 0.1, 0.0, -0.1, 0.05]
+    scores = [score("a", 10.0 + v, k) for k, v in enumerate(base)]
+    scores += [score("b", 10.5 + v + w, k) for k, (v, w) in enumerate(zip(base, wobble, strict=True))]
+    scores.append(score("b", 30.0, 99))  # a seed a did not run: left out of the pairs
+    claim = gain("b over a", 46.4, "b", "a", [{}])
+    v = claim_value(claim, scores)
+    p = v["paired"]
+    assert p["seeds"] == list(range(8)) and p["n"] == 8 and p["positive"] == 8
+    assert p["diff"] == pytest.approx(0.5 + np.mean(wobble)) and 0.4 < p["diff_ci"][0] < p["diff_ci"][1] < 0.6
+    assert v["diff_ci"][0] < 0 < v["diff_ci"][1]  # unpaired (with seed 99) the gain is lost in the spread
+    assert 0 < p["pct_ci"][0] < p["pct_ci"][1] < 46.4
+    assert verdict(claim, v) == "smaller than the paper's"
+    assert 0.5 < v["poi"] < 0.8 and v["poi_ci"][0] < 0.5 < v["poi_ci"][1]
+    # A drop's direction: the probability that the score drops, and the seeds whose score dropped.
+    fall = drop("a falls", None, "a", "uncertainty", "low", "high", [{}])
+    grid = [score("a", 5.0 - k, k, uncertainty="low") for k in range(4)]
+    grid += [score("a", 4.0 - k + (0.5 if k == 3 else 0), k, uncertainty="high") for k in range(4)]
+    d = claim_value(fall, grid)
+    assert d["paired"]["positive"] == 4 and d["paired"]["per_seed"] == pytest.approx([1, 1, 1, 0.5])
+    low, high = np.array([5.0, 4.0, 3.0, 2.0]), np.array([4.0, 3.0, 2.0, 1.5])
+    ties = (low[:, None] == high[None, :]).mean()
+    assert d["poi"] == pytest.approx((low[:, None] > high[None, :]).mean() + ties / 2) and ties > 0
+
+
 def test_verdicts_say_inconclusive_where_the_interval_holds_0_and_the_paper():
     c = Claim("t", 10.0, "+10%", 1, ())
     assert verdict(c, {"pct_ci": [-50.0, 40.0]}).startswith("inconclusive")
@@ -118,12 +145,18 @@ def test_reproduce_writes_figures_from_finished_runs_without_training_them_again
     for fig in ("fig4", "fig7"):
         assert (out / f"{fig}.png").stat().st_size > 5000
         md = (out / f"{fig}.md").read_text()
-        assert "| claim | paper | ours |" in md and "nsrl reproduce fig4 fig7 --budget smoke" in md
+        assert "| claim | paper | ours [paired 95% CI] |" in md
+        assert "nsrl reproduce fig4 fig7 --budget smoke" in md
+        assert (out / f"{fig}_profile.png").stat().st_size > 5000
+        profile = list(csv.DictReader((out / f"{fig}_profile.csv").read_text().splitlines()))
+        assert {r["agent"] for r in profile} >= {"tde-ogd", "sac", "oracle"}
     fig7 = (out / "fig7.md").read_text()
-    # tde-ogd 3.05 vs lilac 2.05 (mean over seeds 0, 1): +48.8%, the paper's +67.4%.
-    assert "| `tde-ogd` over `lilac` | +67.4% | +48.8% |" in fig7
-    # oracle 4.05 - sac 1.05; the groups are resampled independently, so the seeds spread it.
-    assert "| drone | high | high | +3.00 [2.90, 3.10] | +285.7% | yes |" in fig7
+    # tde-ogd 3.05 vs lilac 2.05 (mean over seeds 0, 1): +48.8%, the paper's +67.4%. Paired by seed the
+    # gain is +1.00 on both seeds, so its interval has no width; unpaired, the seeds' spread shows.
+    assert ("| `tde-ogd` over `lilac` | +67.4% | +48.8% [+47.6%, +50.0%] | +1.00 [1.00, 1.00]"
+            " | [+42.9%, +55.0%]; [0.90, 1.10] | 1.00 [1.00, 1.00] | 2 of 2 |") in fig7
+    assert ("| drone | high | high | +3.00 [3.00, 3.00] | [2.90, 3.10] | 1.00 [1.00, 1.00] | 2 of 2 | +285.7%"
+            " | yes |") in fig7
     rows = list(csv.DictReader((out / "fig4.csv").read_text().splitlines()))
     assert len(rows) == 2 * 3 * 4 and {r["n"] for r in rows} == {"2"}
     assert {r["agent"] for r in rows} == {"tde-ogd", "lilac", "sac", "oracle"}

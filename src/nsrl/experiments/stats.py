@@ -65,6 +65,55 @@ def stratified_interval(
     return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
 
 
+def paired_interval(
+    groups: Sequence[np.ndarray], statistic: Callable[..., np.ndarray], seed: int = 0
+) -> list[float]:
+    """95% percentile interval of ``statistic(*groups)`` under the paired bootstrap: entry ``k`` of
+    every group is the same seed, and a resample draws seeds, so it keeps each seed's runs
+    together. ``statistic`` as for :func:`stratified_interval`. NaN with fewer than 2 seeds, the
+    point itself when every seed gives the same statistic."""
+    samples = tuple(np.asarray(g, dtype=np.float64) for g in groups)
+    if not samples or len(samples[0]) < 2 or any(len(g) != len(samples[0]) for g in samples):
+        return [math.nan, math.nan]
+    if all(np.all(g == g[0]) for g in samples):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v = float(statistic(*samples, axis=-1))
+        return [v, v]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        res = sps.bootstrap(samples, statistic, n_resamples=REPS, confidence_level=CONFIDENCE,
+                            method="percentile", vectorized=True, paired=True,
+                            rng=np.random.default_rng(seed))
+    return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
+
+
+def poi_statistic(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
+    """:func:`probability_of_improvement` vectorised over leading axes (``axis`` holds the runs)."""
+    a = np.moveaxis(np.asarray(x, dtype=np.float64), axis, -1)
+    b = np.moveaxis(np.asarray(y, dtype=np.float64), axis, -1)
+    gt = (a[..., :, None] > b[..., None, :]).mean(axis=(-1, -2))
+    eq = (a[..., :, None] == b[..., None, :]).mean(axis=(-1, -2))
+    return gt + 0.5 * eq
+
+
+def performance_profile(
+    cells: Sequence[np.ndarray], taus: np.ndarray, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """rliable's performance profile: the fraction of runs whose score is above each ``tau``, over all
+    runs of all ``cells`` (each cell, a task, weighs the same), with a 95% stratified-bootstrap band
+    (each cell's runs resampled on their own). Returns ``(fraction, lo, hi)``, one value per tau."""
+    taus = np.asarray(taus, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    point = np.mean([(np.asarray(c)[:, None] > taus).mean(axis=0) for c in cells], axis=0)
+    reps = np.zeros((REPS, len(taus)))
+    for c in cells:
+        c = np.asarray(c, dtype=np.float64)
+        draw = c[rng.integers(0, len(c), size=(REPS, len(c)))]  # (REPS, n)
+        reps += (draw[:, :, None] > taus).mean(axis=1)
+    reps /= len(cells)
+    alpha = (1 - CONFIDENCE) / 2
+    return point, np.quantile(reps, alpha, axis=0), np.quantile(reps, 1 - alpha, axis=0)
+
+
 def probability_of_improvement(x: Sequence[float], y: Sequence[float]) -> float:
     """``P(X > Y) + P(X = Y) / 2`` over the runs of X and Y (rliable's probability of improvement
     for one task: the Mann-Whitney U statistic over ``n m``)."""

@@ -58,12 +58,30 @@ def pick(scores: list[RunScore], selector: tuple[tuple[str, str], ...], metric: 
                      if s.scored and all(s.keys[k] == v for k, v in selector)])
 
 
+def pick_by_seed(scores: list[RunScore], selector: tuple[tuple[str, str], ...], metric: str = "train"
+                 ) -> dict[int, float]:
+    """The selected runs' scores by seed (one run per seed and selector in a reproduce layout)."""
+    return {s.seed: float(getattr(s, metric)) for s in scores
+            if s.scored and all(s.keys[k] == v for k, v in selector)}
+
+
 def claim_value(claim: Claim, scores: list[RunScore], metric: str = "train", seed: int = 0) -> dict[str, Any]:
-    """The claim's percentage and absolute difference with 95% stratified-bootstrap intervals
-    (:func:`nsrl.experiments.stats.stratified_interval`: each group's seeds resampled on their own).
+    """The claim's percentage and absolute difference with 95% bootstrap intervals, two ways:
+
+    - unpaired (``pct_ci``, ``diff_ci``): the stratified bootstrap
+      (:func:`nsrl.experiments.stats.stratified_interval`: each group's seeds resampled on their own);
+    - ``paired``: over the seeds every group of the claim has, resampling seeds
+      (:func:`nsrl.experiments.stats.paired_interval`). Runs at one seed live through the same
+      hidden-process trajectory (``tests/test_pairing.py``), so this removes the trajectory's share
+      of the spread. ``paired["per_seed"]`` is each such seed's own difference, and
+      ``paired["positive"]`` how many of them are above 0.
+
+    ``poi`` is rliable's probability of improvement in the claim's direction (for a gain
+    ``P(new > ref)``, for a drop ``P(ref > new)``), averaged over the claim's cells, with a
+    stratified-bootstrap interval ``poi_ci``.
 
     A percentage of a base whose interval holds 0 (Nav2D's returns cross 0) is no measure: then
-    ``pct`` and its interval are NaN, ``base_near_zero`` is set and the verdict goes by the absolute
+    ``pct`` and its intervals are NaN, ``base_near_zero`` is set and the verdict goes by the absolute
     difference."""
     selectors = list(dict.fromkeys(s for c in claim.contrasts for s in (c.ref, c.new)))
     groups = {s: pick(scores, s, metric) for s in selectors}
@@ -82,24 +100,45 @@ def claim_value(claim: Claim, scores: list[RunScore], metric: str = "train", see
         m = [np.mean(x, axis=axis) for x in xs]
         return np.mean([claim.sign * 100 * (m[i] - m[j]) / np.abs(m[j]) for i, j in pairs], axis=0)
 
+    def poi(*xs: np.ndarray, axis: int = -1) -> np.ndarray:
+        return np.mean([stats.poi_statistic(claim.sign * xs[i], claim.sign * xs[j], axis=axis)
+                        for i, j in pairs], axis=0)
+
     samples = [groups[s] for s in selectors]
     base_ci = [stats.interval(groups[c.ref], "mean", seed) for c in claim.contrasts]
     near_zero = any(float(np.mean(groups[c.ref])) == 0 or (n > 1 and lo <= 0 <= hi)
                     for c, (lo, hi) in zip(claim.contrasts, base_ci, strict=True))
     nan2 = [math.nan, math.nan]
+    by_seed = [pick_by_seed(scores, s, metric) for s in selectors]
+    common = sorted(set.intersection(*(set(b) for b in by_seed)))
+    matched = [np.array([b[k] for k in common]) for b in by_seed]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         pct_ci = stats.stratified_interval(samples, pct, seed) if n > 1 and not near_zero else nan2
         diff_ci = stats.stratified_interval(samples, diff, seed) if n > 1 else nan2
         pct0 = float(pct(*samples))
+        per_seed = [float(diff(*[m[k : k + 1] for m in matched])) for k in range(len(common))]
+        paired = {"seeds": common, "n": len(common), "per_seed": per_seed,
+                  "positive": sum(d > 0 for d in per_seed),
+                  "diff": float(diff(*matched)) if common else math.nan,
+                  "diff_ci": stats.paired_interval(matched, diff, seed) if common else nan2,
+                  "pct": math.nan if near_zero or not common else float(pct(*matched)),
+                  "pct_ci": nan2 if near_zero or not common else stats.paired_interval(matched, pct, seed),
+                  "base_near_zero": near_zero, "min_seeds": len(common)}
+        poi_ci = stats.stratified_interval(samples, poi, seed) if n > 1 else nan2
     return {"pct": math.nan if near_zero else pct0, "pct_ci": pct_ci,
             "diff": float(diff(*samples)), "diff_ci": diff_ci, "min_seeds": n,
-            "base_near_zero": near_zero}
+            "base_near_zero": near_zero, "paired": paired,
+            "poi": float(poi(*samples)), "poi_ci": poi_ci}
 
 
 def verdict(claim: Claim, value: dict[str, Any]) -> str:
+    """The claim's verdict from its paired intervals where two or more seeds pair (``value["paired"]``),
+    else from the unpaired ones."""
     if "missing" in value:
         return "not measured: no finished runs of " + "; ".join(value["missing"])
+    if value.get("paired", {}).get("n", 0) >= 2:
+        value = value["paired"]
     if value.get("base_near_zero"):
         lo, hi = value["diff_ci"]
         what = "drop" if claim.sign < 0 else "difference"
@@ -186,6 +225,9 @@ def write_figure(fig: Figure, budget: str, panels: dict[str, list[SweepRun]], ou
         write_csv(csv_path, ["panel", "agent", "step", "n", "mean", "ci_lo", "ci_hi"], curves)
     else:
         plot_bars(fig, scores, png)
+    profile = plot_profile(fig, scores, out / f"{fig.name}_profile.png")
+    write_csv(out / f"{fig.name}_profile.csv", ["panel", "agent", "tau", "fraction", "ci_lo", "ci_hi"],
+              profile)
     table = group_table(scores)
     if fig.kind == "bars":
         header = ["panel", "dynamics", "uncertainty", "agent", "n", "seeds", "mean", "iqm", "ci_lo", "ci_hi",
@@ -291,6 +333,46 @@ def plot_bars(fig: Figure, scores: list[RunScore], png: Path) -> None:
     plt.close(f)
 
 
+def plot_profile(fig: Figure, scores: list[RunScore], png: Path, points: int = 101) -> list[list[Any]]:
+    """rliable's performance profile per panel: for each agent, the fraction of its runs (over the
+    panel's cells and seeds, each cell weighing the same) whose score is above a return ``tau``,
+    with a 95% stratified-bootstrap band (:func:`nsrl.experiments.stats.performance_profile`).
+    Raw returns: a panel's cells are one env, on one scale. Returns the CSV rows."""
+    plt = pyplot()
+    f, axes = plt.subplots(1, len(fig.panels), figsize=(max(6 * len(fig.panels), 7), 4.6), squeeze=False)
+    rows: list[list[Any]] = []
+    for ax, panel in zip(axes[0], fig.panels, strict=True):
+        here = [s for s in scores if s.keys["panel"] == panel and s.scored]
+        values = [s.train for s in here]
+        if not values:
+            continue
+        span = max(max(values) - min(values), 1e-6)
+        taus = np.linspace(min(values) - 0.05 * span, max(values) + 0.05 * span, points)
+        for agent in agents_in_order(here):
+            cells: dict[tuple[str, str], list[float]] = {}
+            for s in here:
+                if s.keys["agent"] == agent:
+                    cells.setdefault((s.keys["dynamics"], s.keys["uncertainty"]), []).append(s.train)
+            frac, lo, hi = stats.performance_profile([np.array(v) for v in cells.values()], taus)
+            color = agent_color(agent)
+            ax.plot(taus, frac, color=color, label=f"{agent} ({sum(map(len, cells.values()))} runs)")
+            ax.fill_between(taus, lo, hi, color=color, alpha=0.2, lw=0)
+            rows += [[panel, agent, float(t), float(a), float(b), float(c)]
+                     for t, a, b, c in zip(taus, frac, lo, hi, strict=True)]
+        ax.set_title(PANEL_TITLES.get(panel, panel))
+        ax.set_xlabel("score tau (train return, last third of steps)")
+        ax.set_ylabel("fraction of runs with score > tau")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    f.suptitle(f"{fig.name}: performance profile over cells and seeds\n(95% stratified-bootstrap band)",
+               fontsize=10)
+    f.tight_layout()
+    f.savefig(png, dpi=110)
+    plt.close(f)
+    return rows
+
+
 def provenance(scores: list[RunScore]) -> dict[str, Any]:
     """Git SHAs the runs were trained at, and their compute time (the runs' own clocks)."""
     shas: set[str] = set()
@@ -332,30 +414,47 @@ def figure_markdown(fig: Figure, budget: str, scores: list[RunScore], table: lis
     if fig.claims:
         lines += ["## The paper's claims and ours", "",
                   "Score: mean train return over the last third of each run's steps. Percentages as the"
-                  " paper states them; 95% stratified-bootstrap intervals over seeds.", "",
-                  "| claim | paper | ours | 95% CI | absolute difference [95% CI] | seeds per group"
-                  " | verdict |",
-                  "|---|---|---|---|---|---|---|"]
+                  " paper states them, only where the base's interval excludes 0 (otherwise the absolute"
+                  " difference). Intervals are 95% bootstrap intervals over seeds: **paired** (seeds"
+                  " resampled, each seed's runs together: at one seed every agent lives through the"
+                  " same hidden-process trajectory), which the verdict uses, and unpaired (stratified:"
+                  " each group's seeds resampled on their own) beside it. P(improvement) is rliable's"
+                  " probability of improvement in the claim's direction (for a drop: that the score"
+                  " drops), averaged over the claim's cells. \"seeds > 0\": the paired seeds whose own"
+                  " difference has the claim's direction.", "",
+                  "| claim | paper | ours [paired 95% CI] | absolute difference [paired 95% CI]"
+                  " | unpaired 95% CI (%; absolute) | P(improvement) [95% CI] | seeds > 0 | verdict |",
+                  "|---|---|---|---|---|---|---|---|"]
         for claim in fig.claims:
             v = claim_value(claim, scores)
             if "missing" in v:
-                lines.append(f"| {claim.text} | {claim.paper_text} | - | - | - | 0 | {verdict(claim, v)} |")
+                lines.append(f"| {claim.text} | {claim.paper_text} | - | - | - | - | 0"
+                             f" | {verdict(claim, v)} |")
                 continue
-            lines.append(f"| {claim.text} | {claim.paper_text} | {fmt(v['pct'], True)}"
-                         f" | {fmt_ci(v['pct_ci'], True)} | {v['diff']:+.2f} {fmt_ci(v['diff_ci'])}"
-                         f" | {v['min_seeds']} | {verdict(claim, v)} |")
+            p = v["paired"]
+            lines.append(f"| {claim.text} | {claim.paper_text} | {fmt(p['pct'], True)}"
+                         f" {fmt_ci(p['pct_ci'], True)} | {p['diff']:+.2f} {fmt_ci(p['diff_ci'])}"
+                         f" | {fmt_ci(v['pct_ci'], True)}; {fmt_ci(v['diff_ci'])}"
+                         f" | {v['poi']:.2f} {fmt_ci(v['poi_ci'])} | {p['positive']} of {p['n']}"
+                         f" | {verdict(claim, v)} |")
         lines.append("")
     checks = bound_checks(scores)
     if checks:
         lines += ["## Does the hidden parameter matter here? `oracle` - `sac`", "",
                   "A comparison of methods means little in a cell where the `oracle`, which is told the"
-                  " hidden value, does not clearly beat `sac`.", "",
-                  "| panel | dynamics | uncertainty | oracle - sac [95% CI] | gain | oracle clearly ahead |",
-                  "|---|---|---|---|---|---|"]
+                  " hidden value, does not clearly beat `sac`: a cell marked **no** (the paired 95%"
+                  " interval holds 0) cannot rank methods.", "",
+                  "| panel | dynamics | uncertainty | oracle - sac [paired 95% CI] | unpaired 95% CI"
+                  " | P(oracle > sac) [95% CI] | seeds with oracle ahead | gain | oracle clearly ahead |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for c in checks:
-            ahead = "-" if math.isnan(c["diff_ci"][0]) else "yes" if c["diff_ci"][0] > 0 else "**no**"
-            lines.append(f"| {c['panel']} | {c['dynamics']} | {c['uncertainty']} | {c['diff']:+.2f}"
-                         f" {fmt_ci(c['diff_ci'])} | {fmt(c['pct'], True)} | {ahead} |")
+            p = c["paired"]
+            ci = p["diff_ci"] if p["n"] >= 2 else c["diff_ci"]
+            ahead = "-" if math.isnan(ci[0]) else "yes" if ci[0] > 0 else "**no**"
+            lines.append(f"| {c['panel']} | {c['dynamics']} | {c['uncertainty']} | {p['diff']:+.2f}"
+                         f" {fmt_ci(p['diff_ci'])} | {fmt_ci(c['diff_ci'])}"
+                         f" | {c['poi']:.2f} {fmt_ci(c['poi_ci'])}"
+                         f" | {p['positive']} of {p['n']} | {fmt(p['pct'], True)} | {ahead} |")
         lines.append("")
     lines += ["## Scores per group", "",
               "| panel | dynamics | uncertainty | agent | n | mean | IQM | 95% CI | eval mean"
@@ -366,7 +465,10 @@ def figure_markdown(fig: Figure, budget: str, scores: list[RunScore], table: lis
         lines.append(f"| {g['panel']} | {g['dynamics']} | {g['uncertainty']} | `{g['agent']}` | {t['n']} |"
                      f" {fmt(t['mean'])} | {fmt(t['iqm'])} | {fmt_ci(t['ci95'])} | {fmt(e['mean'])} |"
                      f" {fmt_ci(e['ci95'])} |")
-    lines += ["", f"Files: `{fig.name}.png` (the figure), `{fig.name}.csv` (the numbers behind it)."]
+    lines += ["", f"Files: `{fig.name}.png` (the figure), `{fig.name}.csv` (the numbers behind it),"
+              f" `{fig.name}_profile.png` and `{fig.name}_profile.csv` (rliable's performance profile:"
+              " per agent, the fraction of runs, over the cells and seeds, whose score is above each"
+              " return tau, with a 95% stratified-bootstrap band)."]
     unfinished = [s.run.out.name for s in scores if not s.done]
     unscored = [s.run.out.name for s in scores if s.done and not s.scored]
     if unfinished:
