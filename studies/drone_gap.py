@@ -27,7 +27,7 @@ import time
 from typing import Any
 
 import numpy as np
-from scripted import goal_outcome, lifelong_means
+from scripted import GRID, goal_outcome, lifelong_means
 
 from nsrl.envs import make_env
 from nsrl.envs.drone import DRONE_RADIUS, DroneWindEnv
@@ -117,11 +117,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--grid", action="store_true", help="Fig. 8's six (dynamics, uncertainty) cells")
     ap.add_argument("--velocity", choices=("air", "ground"), default="air",
                     help="the env's observed velocity (DroneWindEnv(velocity=...))")
     args = ap.parse_args()
     print(f"{'setting':<54} {'pilot':<11} {'return':>7} {'success':>8} {'collide':>8} {'length':>7}")
-    for name, kw in SETTINGS.items():
+    for name, kw in (GRID if args.grid else SETTINGS).items():
         for privileged in (True, False):
             t0 = time.perf_counter()
             m = evaluate(privileged, args.episodes, args.seed, env_kwargs={"velocity": args.velocity}, **kw)

@@ -31,7 +31,7 @@ import time
 from typing import Any
 
 import numpy as np
-from scripted import goal_outcome, lifelong_means
+from scripted import GRID, goal_outcome, lifelong_means
 
 from nsrl.envs import make_env
 from nsrl.envs.nav2d import AGENT_RADIUS, Nav2DEnv
@@ -104,11 +104,6 @@ def evaluate(privileged: bool, episodes: int, seed: int, **make_kw: Any) -> dict
 SETTINGS: dict[str, dict[str, Any]] = {
     "changing current (dynamics=high, uncertainty=high)": {"dynamics": "high", "uncertainty": "high"},
     "fixed current 0": {"task": [0.0, 0.0]},
-}
-# Fig. 4's six cells (``--grid``): does the current matter at each of the paper's settings?
-GRID: dict[str, dict[str, Any]] = {
-    f"dynamics={d}, uncertainty={u}": {"dynamics": d, "uncertainty": u}
-    for d in ("low", "high") for u in ("low", "mid", "high")
 }
 
 

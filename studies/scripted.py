@@ -16,6 +16,12 @@ import numpy as np
 
 from nsrl.rollout import Rollout, Transition, ZeroActionAgent
 
+#: The six (dynamics, uncertainty) cells of the paper's Fig. 4 and 8, for the gap checks' ``--grid``.
+GRID: dict[str, dict[str, Any]] = {
+    f"dynamics={d}, uncertainty={u}": {"dynamics": d, "uncertainty": u}
+    for d in ("low", "high") for u in ("low", "mid", "high")
+}
+
 Controller = Callable[[np.ndarray, np.ndarray], np.ndarray]
 Outcome = Callable[[Transition, float, int], dict[str, float]]
 
