@@ -73,8 +73,12 @@ def test_studies_refuse_bad_input_in_one_line(tmp_path):
         ("studies/minitaur_gap.py", ["--env-kwarg", "reference_lift=0.2"], "set the reference themselves"),
         ("studies/minitaur_gap.py", ["--seed", -1], "--seed >= 0"),
         ("studies/pack_bits.py", ["--seeds", 1], "--seeds >= 2"),
-        ("studies/fit_restarts.py", ["--fit-seeds", 1, "--restarts", 1, "--out", tmp_path / "fr"],
-         "give --restarts R or --fits F"),
+        ("studies/fit_restarts.py", ["--fit-seeds", 1, "--restarts", 2, "--fits", 2, "--out",
+                                     tmp_path / "fr"], "give --restarts R or --fits F"),
+        ("studies/inference_vs_return.py", [tmp_path / "none", "--out", tmp_path / "ivr"], "no such folder"),
+        ("studies/inference_vs_return.py", [tmp_path, "--out", tmp_path / "ivr"], "holds no runs"),
+        ("studies/inference_vs_return.py", [tmp_path, "--episodes", 1, "--out", tmp_path / "ivr"],
+         "--episodes must be at least 2"),
         ("studies/fit_restarts.py", ["--fit-seeds", 1, "--restarts", 3, "--set", "cyclegan=false",
                                      "--out", tmp_path / "fr"],
          "keep cyclegan = true"),
@@ -139,3 +143,41 @@ def test_pack_bits_finds_no_differing_shape_at_one_thread_and_a_minibatch_of_16(
     out = script("studies/pack_bits.py", "--threads", 1, "--inputs", 5, 6, "--actions", 1, "--hidden", 16,
                  "--batch", 16).stdout
     assert "0 of 2 (inputs, actions) shapes differ" in out
+
+
+def test_inference_vs_return_ranks_within_cells_apart_from_the_cells_difficulty():
+    ivr = load("studies/inference_vs_return.py")
+    up = np.arange(6.0)
+    # Within each cell more r2_v goes with more return, but the cell where v reads better is the
+    # harder one: pooled, the two go the other way.
+    cells = [(0.9 + 0.01 * up, -5.0 + up), (0.5 + 0.01 * up, 10.0 + up)]
+    result = ivr.rank_correlations(cells, reps=200)
+    assert result["within"]["rho"] == 1.0 and result["within"]["ci95"] == [1.0, 1.0]
+    assert result["pooled"]["rho"] < 0 and result["runs"] == 12 and result["cells"] == 2
+    noise = np.random.default_rng(0).normal(size=(2, 40))
+    loose = ivr.rank_correlations([(noise[0], noise[1])], reps=200)
+    assert loose["within"]["ci95"][0] < 0 < loose["within"]["ci95"][1]
+
+
+def test_inference_vs_return_probes_each_run_once(tmp_path):
+    from conftest import FAST, PENDULUM, nsrl
+
+    tiny = [f"--set=tde.fit.{kv}" for kv in ("tasks=3", "transitions=60", "gan_steps=5", "ae_steps=5",
+                                             "ae_layers=[16]", "gen_layers=[16]", "disc_layers=[16]",
+                                             "u_dim=4")]
+    for seed in (0, 1):
+        nsrl("train", *PENDULUM, "--agent", "tde", "--steps", 200, "--seed", seed, "--out",
+             tmp_path / "runs" / f"tde-{seed}", *FAST, *tiny)
+    out = tmp_path / "ivr"
+    args = [tmp_path / "runs", "--agent", "tde", "--episodes", 2, "--out", out]
+    first = script("studies/inference_vs_return.py", *args).stdout
+    assert "2 runs in 1 cells" in first and (out / "runs.csv").is_file()
+    assert len((out / "probes.jsonl").read_text().splitlines()) == 2
+    script("studies/inference_vs_return.py", *args)
+    assert len((out / "probes.jsonl").read_text().splitlines()) == 2  # cached, not probed again
+    assert main_refuses_other_agents(tmp_path / "runs", out)
+
+
+def main_refuses_other_agents(root, out) -> bool:
+    p = study_in_process("studies/inference_vs_return.py", root, "--out", out)  # tde-ogd by default
+    return p.returncode == 2 and "no finished run of tde-ogd" in p.stderr
