@@ -3,13 +3,15 @@
 For each fit seed: ``fit_tde`` with ``restarts = R`` (``--restarts``): the fit's own collection and
 CycleGAN pairs, then the auto-encoder R times from fresh initialisations on the same pairs
 (restart 0 is exactly today's fit, ``nsrl tde fit --seed S``); or with ``fits = F`` (``--fits``): F
-independent whole fits (fit 0 is today's fit), of which the fit keeps the one with the highest
-``v_task_share`` on fresh tasks. Each candidate model is probed
+independent whole fits (fit 0 is today's fit), of which the fit keeps the one its ``select`` ranks
+first on fresh tasks. Each candidate model is probed
 against the true hidden values (linear and nearest-neighbour probes, two probe seeds), beside the
 criteria the fit itself computes without true values (:func:`nsrl.tde.fit.restart_scores`, on
 ``check_tasks`` fresh fixed tasks of its own):
 
 - ``v_task_share``: the fit report's share of ``v``'s spread the task explains;
+- ``v_min_share``: that share along the weakest of ``v``'s leading axes (as many as there are
+  hidden parameters): low where ``v`` folded two hidden directions onto one;
 - ``v_linear``: how well a linear map of a task's mean ``v`` predicts that task's mean (normalised)
   transition, cross-fitted over tasks. Where the hidden value moves the transitions' means along a
   line (a current or a wind adds to the motion), a ``v`` that is linear in the value does this well
@@ -82,7 +84,7 @@ def fit_seed(seed: int, cfg: TDEConfig, args: argparse.Namespace) -> list[dict[s
     return rows
 
 
-CRITERIA = ("v_task_share", "v_linear", "consensus")
+CRITERIA = ("v_min_share", "v_task_share", "v_linear", "consensus")
 
 
 def summary(rows: list[dict[str, Any]]) -> str:
@@ -128,8 +130,8 @@ def main() -> None:
     ap.add_argument("--set", action="append", metavar="KEY=VALUE", help="TDE fit settings")
     ap.add_argument("--fit-seeds", type=int, nargs="+", required=True)
     ap.add_argument("--restarts", type=int, default=1, help="auto-encoder restarts on one fit's pairs")
-    ap.add_argument("--fits", type=int, default=1, help="independent whole fits (fits > 1: the kept one"
-                    " has the highest v_task_share)")
+    ap.add_argument("--fits", type=int, default=1, help="independent whole fits (fits > 1: the fit keeps"
+                    " the one its select ranks first)")
     ap.add_argument("--probe-seeds", type=int, nargs="+", default=[17, 23])
     ap.add_argument("--probe-tasks", type=int, default=200)
     ap.add_argument("--probe-transitions", type=int, default=100)

@@ -650,8 +650,8 @@ def test_independent_fits_keep_the_one_whose_v_tells_fresh_tasks_apart_best() ->
     env = make_env("nsrl/Nav2D-v0")
     plain, plain_report = fit_tde(env, config_from_dict(tiny), seed=3, progress=False)
     models: list = []
-    kept, report = fit_tde(env, config_from_dict({**tiny, "fits": 3}), seed=3, progress=False,
-                           fit_models=models)
+    kept, report = fit_tde(env, config_from_dict({**tiny, "fits": 3, "select": "v_task_share"}), seed=3,
+                           progress=False, fit_models=models)
     assert len(models) == 3 and kept is models[report["fit"]]
     a, b = plain.state_dict(), models[0].state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)  # fit 0 is the fit of the seed itself
@@ -659,6 +659,29 @@ def test_independent_fits_keep_the_one_whose_v_tells_fresh_tasks_apart_best() ->
     shares = [f["v_task_share"] for f in report["fits"]]
     assert report["fit"] == int(np.argmax(shares)) and len(set(shares)) == 3
     assert report["env_steps"] == 3 * plain_report["env_steps"]  # every fit's collection counts
+    # Another criterion, the same three fits, scored on the same check set: its own pick.
+    _, by_min = fit_tde(env, config_from_dict({**tiny, "fits": 3, "select": "v_min_share"}), seed=3,
+                        progress=False)
+    mins = [f["v_min_share"] for f in by_min["fits"]]
+    assert [f["v_task_share"] for f in by_min["fits"]] == shares and by_min["fit"] == int(np.argmax(mins))
+    with pytest.raises(UsageError, match="ranks restarts, not independent fits"):
+        config_from_dict({**tiny, "fits": 3, "select": "consensus", "restarts": 3})
     with pytest.raises(UsageError, match="collects each fit's own transitions"):
         fit_tde(env, config_from_dict({**tiny, "fits": 2}), seed=3, progress=False,
                 data=collect_task_data(env, 4, 100, 3))
+
+
+def test_the_weakest_axis_share_flags_a_code_that_folded_two_hidden_directions_onto_one() -> None:
+    from nsrl.tde.quality import task_share, weakest_axis_share
+
+    rng = np.random.default_rng(0)
+    tasks = rng.uniform(-1, 1, size=(40, 2))  # two hidden parameters per task
+    noise = 0.1 * rng.normal(size=(40, 100, 2))
+    good = tasks[:, None, :] + noise  # v holds both
+    folded = np.stack([tasks[:, 0] + tasks[:, 1], tasks[:, 0] + tasks[:, 1]], axis=-1)[:, None, :] + noise
+    assert weakest_axis_share(good) > 0.9 and task_share(good) > 0.9
+    assert task_share(folded) > 0.9  # the overall share does not see the lost direction
+    assert weakest_axis_share(folded) < 0.1
+    # Only the leading axes count: a third, unused dimension of v does not sink a good code.
+    wide = np.concatenate([good, 0.1 * rng.normal(size=(40, 100, 1))], axis=-1)
+    assert weakest_axis_share(wide, axes=2) > 0.9 > weakest_axis_share(wide)

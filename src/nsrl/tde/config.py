@@ -14,7 +14,7 @@ from nsrl.tde.losses import (
 )
 
 PAIRINGS = ("ring", "random")
-SELECTS = ("v_linear", "consensus", "v_task_share")
+SELECTS = ("v_linear", "consensus", "v_task_share", "v_min_share")
 
 
 @dataclass
@@ -126,18 +126,20 @@ class TDEConfig:
     """Steps between logged (window-averaged) losses in the report."""
     fits: int = 1
     """Not in the paper. Independent fits (each its own fixed tasks, transitions, CycleGAN pairs and
-    auto-encoder; fit 0 is the fit of the seed itself); the fit keeps the one whose ``v`` tells
-    ``check_tasks`` fresh fixed tasks apart best (``v_task_share``, which needs no true values).
-    Each costs a whole fit (``docs/tde.md``, "Failed fits")."""
+    auto-encoder; fit 0 is the fit of the seed itself); the fit keeps the one ``select`` ranks first
+    on ``check_tasks`` fresh fixed tasks (no true values needed; ``select = "consensus"`` is for
+    restarts only). Each costs a whole fit (``docs/tde.md``, "Failed fits")."""
     restarts: int = 1
     """Not in the paper. Auto-encoders trained on the same CycleGAN pairs from fresh
     initialisations; the fit keeps the one ``select`` ranks first (``docs/tde.md``, "Failed fits").
     Each restart costs one auto-encoder phase (about 90 s of a default Nav2D fit's 160 s)."""
     select: str = "v_linear"
-    """How the fit picks among ``restarts``, from fresh fixed tasks of its own (task identity
-    only, no true hidden values; :mod:`nsrl.tde.quality`): ``v_linear`` (a task's mean transition
-    read linearly from its mean ``v``), ``consensus`` (the restart whose ``v`` the others' predict
-    best, linearly; needs 3 or more) or ``v_task_share``."""
+    """How the fit picks among ``restarts`` or ``fits``, from fresh fixed tasks of its own (task
+    identity only, no true hidden values; :mod:`nsrl.tde.quality`): ``v_linear`` (a task's mean
+    transition read linearly from its mean ``v``), ``consensus`` (the restart whose ``v`` the
+    others' predict best, linearly; restarts only, 3 or more), ``v_task_share`` (the share of
+    ``v``'s spread the task explains) or ``v_min_share`` (that share along ``v``'s weakest leading
+    axis: low where ``v`` lost one of the hidden directions)."""
     check_tasks: int = 40
     """Fresh fixed tasks, 100 random-policy transitions each, on which ``select`` scores the
     restarts (drawn with a seed of their own: not the fit's tasks, not a probe's)."""
@@ -164,6 +166,8 @@ class TDEConfig:
             if not sizes or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in sizes):
                 raise UsageError(f"TDE config {f} must be a non-empty list of positive integers, got {sizes}")
             setattr(self, f, sizes)
+        if self.select == "consensus" and self.fits > 1:
+            raise UsageError("TDE config select = 'consensus' ranks restarts, not independent fits")
         if self.select == "consensus" and self.restarts < 3:
             raise UsageError(f"TDE config select = 'consensus' needs restarts >= 3, got {self.restarts}")
         if self.check_tasks < 10:

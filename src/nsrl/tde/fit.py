@@ -160,7 +160,7 @@ def _best_of_fits(
     restart_models: list[TDEModel] | None, fit_models: list[TDEModel] | None,
 ) -> tuple[TDEModel, dict[str, Any]]:
     """``cfg.fits`` independent fits (each its own tasks, transitions, pairs and auto-encoder), the one
-    whose ``v`` tells fresh fixed tasks apart best (``v_task_share``, no true values) kept."""
+    ``cfg.select`` ranks first on fresh fixed tasks (:func:`restart_scores`, no true values) kept."""
     if data is not None:
         raise UsageError("TDE fits > 1 collects each fit's own transitions; give the env, not data")
     one = replace(cfg, fits=1)
@@ -169,11 +169,10 @@ def _best_of_fits(
         model, report = fit_tde(env, one, fit_seed(seed, k), progress, stream, None, restart_models)
         models.append(model)
         reports.append(report)
-    check = check_transitions(env, cfg, seed)
-    shares = [fit_quality(m, check, seed)["v_task_share"] for m in models]
-    best = int(np.argmax(shares))
+    scores = restart_scores(models, env, cfg, seed)  # every criterion, on one common check set
+    best = max(range(len(models)), key=lambda k: scores[k][cfg.select])
     report = {**reports[best], "config": config_dict(cfg), "fit": best,
-              "fits": [{"seed": fit_seed(seed, k), "v_task_share": shares[k]} for k in range(cfg.fits)],
+              "fits": [{"seed": fit_seed(seed, k), **scores[k]} for k in range(cfg.fits)],
               "env_steps": sum(r["env_steps"] for r in reports),
               "seconds": {phase: sum(r["seconds"].get(phase, 0.0) for r in reports)
                           for phase in reports[0]["seconds"]}}
@@ -243,14 +242,16 @@ def check_transitions(env: EnvSource, cfg: TDEConfig, seed: int) -> np.ndarray:
 
 def restart_scores(models: list[TDEModel], env: EnvSource, cfg: TDEConfig, seed: int
                    ) -> list[dict[str, float]]:
-    """Each restart's criteria (:mod:`nsrl.tde.quality`) on ``cfg.check_tasks`` fresh fixed tasks of
-    100 random-policy transitions: ``v_linear``, ``v_task_share`` and, with three or more,
-    ``consensus``. Needs only the tasks' identity."""
+    """Each candidate's criteria (:mod:`nsrl.tde.quality`; restarts or independent fits) on
+    ``cfg.check_tasks`` fresh fixed tasks of 100 random-policy transitions: ``v_linear``,
+    ``v_task_share``, ``v_min_share`` and, with three or more, ``consensus``. Needs only the tasks'
+    identity."""
     tau = check_transitions(env, cfg, seed)
     vs = [encode_all(m, tau.reshape(-1, tau.shape[-1]))[1].reshape(*tau.shape[:2], -1) for m in models]
     agree = consensus(vs) if len(models) >= 3 else [float("nan")] * len(models)
-    return [{"v_linear": v_linear(m, tau), "v_task_share": fit_quality(m, tau, seed)["v_task_share"],
-             "consensus": a} for m, a in zip(models, agree, strict=True)]
+    quality = [fit_quality(m, tau, seed) for m in models]
+    return [{"v_linear": v_linear(m, tau), "v_task_share": q["v_task_share"], "v_min_share": q["v_min_share"],
+             "consensus": a} for m, q, a in zip(models, quality, agree, strict=True)]
 
 
 def _fit_on_data(

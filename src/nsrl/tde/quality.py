@@ -31,12 +31,35 @@ def task_share(z_NMD: np.ndarray | torch.Tensor) -> float:
     return float(1.0 - within / total)
 
 
+def weakest_axis_share(z_NMD: np.ndarray | torch.Tensor, axes: int | None = None) -> float:
+    """:func:`task_share` along the weakest of the ``axes`` leading principal axes of the tasks' mean
+    codes (default: all of ``z``'s dimensions). Fixed tasks drawn over an H-dimensional hidden box
+    differ along H directions, so a code that holds all of the hidden parameters tells the tasks
+    apart along each of its H leading axes; a code that lost a direction (two dimensions of ``v``
+    folded onto one) tells them apart along one axis only, and its weakest share is low where its
+    overall share can still be high. Needs the tasks' identity, no hidden value."""
+    z = torch.as_tensor(z_NMD, dtype=torch.float64).numpy()
+    means = z.mean(axis=1)  # (N, D)
+    if len(means) < 2:
+        return 0.0
+    _, vecs = np.linalg.eigh(np.cov(means.T).reshape(z.shape[-1], z.shape[-1]))
+    k = z.shape[-1] if axes is None else max(1, min(int(axes), z.shape[-1]))
+    shares = []
+    for j in range(z.shape[-1] - k, z.shape[-1]):  # eigh sorts ascending: the k leading axes last
+        proj = z @ vecs[:, j]  # (N, M)
+        total = proj.var()
+        shares.append(float(proj.mean(axis=1).var() / total) if total > 0 else 0.0)
+    return min(shares)
+
+
 @torch.no_grad()
 def fit_quality(model: TDEModel, tau_NMT: np.ndarray | torch.Tensor, seed: int = 0) -> dict[str, Any]:
     """The fit report's numbers on transitions ``tau_NMT`` (raw, tasks x transitions x T) of known
     task identity; none needs a true hidden value.
 
     - ``v_task_share``, ``u_task_share``: :func:`task_share` of ``v`` and of ``u``;
+    - ``v_min_share``: :func:`weakest_axis_share` of ``v`` along its leading axes, as many as the
+      model has hidden parameters;
     - ``ae``, ``recon``, ``swap``: RMS errors (normalised units) of ``dec(u, v)``, ``dec(u, 0)`` and
       ``dec(u, v')`` with ``v'`` the code of another transition of the same task.
     """
@@ -50,6 +73,7 @@ def fit_quality(model: TDEModel, tau_NMT: np.ndarray | torch.Tensor, seed: int =
     dec = model.decoder
     return {
         "v_task_share": task_share(v_BV.reshape(n, m, -1)),
+        "v_min_share": weakest_axis_share(v_BV.reshape(n, m, -1), len(model.hidden_names) or None),
         "u_task_share": task_share(u_BU.reshape(n, m, -1)),
         "ae": float(rms_norm(dec(u_BU, v_BV), x_BT)),
         "recon": float(rms_norm(dec.invariant(u_BU), x_BT)),
