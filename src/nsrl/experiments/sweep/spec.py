@@ -25,6 +25,7 @@ from nsrl.experiments.config import (
     set_dotted,
     to_dict,
 )
+from nsrl.experiments.provenance import portable_path
 from nsrl.experiments.run_folder import RunFolder
 from nsrl.experiments.runner import validate
 
@@ -176,7 +177,7 @@ def record(path: Path, out: Path, runs: list[SweepRun], record_as: str = SWEEP_F
     """``out/record_as``: the resolved sweep; ``out/configs/NAME.toml``: each run's config."""
     base, grid = read_sweep(path)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"source": str(path), "base": base, "grid": grid,
+    doc = {"source": portable_path(path), "base": base, "grid": grid,
            "runs": [{"name": r.name, **{k: v for k, v in r.values.items()}} for r in runs]}
     (out / record_as).write_text(tomli_w.dumps(doc))
     (out / "configs").mkdir(exist_ok=True)
