@@ -132,13 +132,19 @@ def claim_value(claim: Claim, scores: list[RunScore], metric: str = "train", see
             "poi": float(poi(*samples)), "poi_ci": poi_ci}
 
 
+def judged(value: dict[str, Any]) -> dict[str, Any]:
+    """The intervals a verdict goes by: the paired ones where two or more seeds pair, else the
+    unpaired ones."""
+    paired = value.get("paired", {})
+    return paired if paired.get("n", 0) >= 2 else value
+
+
 def verdict(claim: Claim, value: dict[str, Any]) -> str:
     """The claim's verdict from its paired intervals where two or more seeds pair (``value["paired"]``),
     else from the unpaired ones."""
     if "missing" in value:
         return "not measured: no finished runs of " + "; ".join(value["missing"])
-    if value.get("paired", {}).get("n", 0) >= 2:
-        value = value["paired"]
+    value = judged(value)
     if value.get("base_near_zero"):
         lo, hi = value["diff_ci"]
         what = "drop" if claim.sign < 0 else "difference"
@@ -449,7 +455,7 @@ def figure_markdown(fig: Figure, budget: str, scores: list[RunScore], table: lis
                   "|---|---|---|---|---|---|---|---|---|"]
         for c in checks:
             p = c["paired"]
-            ci = p["diff_ci"] if p["n"] >= 2 else c["diff_ci"]
+            ci = judged(c)["diff_ci"]
             ahead = "-" if math.isnan(ci[0]) else "yes" if ci[0] > 0 else "**no**"
             lines.append(f"| {c['panel']} | {c['dynamics']} | {c['uncertainty']} | {p['diff']:+.2f}"
                          f" {fmt_ci(p['diff_ci'])} | {fmt_ci(c['diff_ci'])}"
