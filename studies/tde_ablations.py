@@ -1,7 +1,8 @@
 """What each of TDE's choices buys: fit a TDE per variant of ``TDEConfig`` and probe it.
 
-Every variant is the default fit (8 tasks x 2000 random-policy transitions) with one field
-changed, fitted once per fit seed (``--seeds``); each fitted model is scored by ``nsrl tde
+Every variant is the default fit (today two fits of 16 tasks x 2000 random-policy transitions; the
+committed results ran at the former default, one fit of 8 tasks: ``--set tasks=8 --set fits=1``) with
+one field changed, fitted once per fit seed (``--seeds``); each fitted model is scored by ``nsrl tde
 probe``'s linear probe under several probe seeds (``--probe-seeds``), so the spread of the probe
 itself and of the fit show beside the effect of the change. Results are appended to ``--out``
 (JSON lines) and a (variant, fit seed) already there is skipped, so an interrupted study resumes

@@ -200,14 +200,15 @@ def test_keys_added_to_a_sections_table_are_filled_with_the_value_old_runs_were_
     cfg = RunConfig(agent="tde-ogd")
     cfg.tde.fit.task_sampling = "stratified"  # as if the default had changed since the run was made
     text = dump_config(cfg)
-    for line in ('task_sampling = "stratified"\n', "restarts = 1\n", 'select = "v_linear"\n',
-                 "check_tasks = 40\n"):
+    for line in ('task_sampling = "stratified"\n', "restarts = 1\n", 'select = "v_min_share"\n',
+                 "check_tasks = 40\n", "fits = 2\n"):
         assert line in text
         text = text.replace(line, "")
     path = tmp_path / "config.toml"
     path.write_text(text)
     assert {"tde.fit.task_sampling", "tde.fit.restarts"} <= added_keys_missing(path)
-    assert load_config(path, saved=True).tde.fit.task_sampling == "uniform"  # what it was made with
+    old = load_config(path, saved=True).tde.fit
+    assert (old.task_sampling, old.select, old.fits) == ("uniform", "v_linear", 1)  # what it was made with
     run = expand(sweep_file(tmp_path, '"train.seed" = [0]'), tmp_path / "out")[0]
     run.config = cfg
     run.out.mkdir(parents=True)

@@ -70,7 +70,7 @@ def drift_env() -> NonStationary:
 TOY = dict(tasks=6, transitions=400, gan_steps=400, ae_steps=1200, batch_size=64, gen_layers=(64, 64),
            disc_layers=(64, 64), ae_layers=(64, 64), u_dim=8)
 #: Tiny: for plumbing (files, determinism, CLI), not quality.
-TINY = dict(tasks=3, transitions=40, gan_steps=5, ae_steps=5, batch_size=16, gen_layers=(8,),
+TINY = dict(fits=1, tasks=3, transitions=40, gan_steps=5, ae_steps=5, batch_size=16, gen_layers=(8,),
             disc_layers=(8,), ae_layers=(8,), u_dim=3, log_every=2)
 
 
@@ -485,7 +485,7 @@ def _cli(*argv: str) -> tuple[int, str]:
 def _tiny_sets() -> list[str]:
     sets = []
     for k, v in TINY.items():
-        if k not in ("tasks", "transitions"):
+        if k not in ("tasks", "transitions", "fits"):  # the CLI's fits: its default
             sets += ["--set", f"{k}={list(v) if isinstance(v, tuple) else v}"]
     return sets
 
@@ -497,7 +497,8 @@ def test_cli_fit_probe_and_overwrite(tmp_path: Path) -> None:
                     "--out", str(out), *_tiny_sets(), "--report", str(tmp_path / "rep.json"))
     assert rc == 0 and out.is_file() and "wrote" in text and "final ae losses" in text
     assert "fit quality (its own 4 tasks, no true values): v_task_share" in text
-    assert json.loads((tmp_path / "rep.json").read_text())["env_steps"] == 120
+    assert json.loads((tmp_path / "rep.json").read_text())["env_steps"] == 2 * 120  # two fits (the default)
+    assert "2 independent fits, kept fit" in text and "by v_min_share on fresh tasks" in text
     with pytest.raises(UsageError, match="--force"):
         _cli("tde", "fit", *env, "--tasks", "4", "--seed", "0", "--out", str(out))
     rc, text = _cli("tde", "probe", str(out), *env, "--seed", "1", "--tasks", "4", "--transitions", "10",
@@ -596,7 +597,7 @@ def test_the_knn_probe_reads_a_bent_code_the_linear_probe_misses_out_of_fold() -
 
 
 #: A fit of seconds (for the tests of restarts and independent fits: what is kept, not how good).
-TINY_FIT = {"tasks": 4, "transitions": 100, "gan_steps": 5, "ae_steps": 30, "ae_layers": [16],
+TINY_FIT = {"fits": 1, "tasks": 4, "transitions": 100, "gan_steps": 5, "ae_steps": 30, "ae_layers": [16],
             "gen_layers": [16], "disc_layers": [16], "check_tasks": 10}
 
 
@@ -618,7 +619,7 @@ def test_restarts_keep_the_auto_encoder_their_criterion_ranks_first_restart_0_be
     assert report["restart"] == int(np.argmax(scores))
     assert restart_scores(models, env, config_from_dict({**tiny, "restarts": 3}), 3) == report["restarts"]
     with pytest.raises(UsageError, match="needs restarts >= 3"):
-        config_from_dict({"select": "consensus", "restarts": 2})
+        config_from_dict({"select": "consensus", "restarts": 2, "fits": 1})
 
 
 def test_stratified_tasks_fill_the_hidden_space_uniform_ones_may_leave_holes() -> None:

@@ -26,7 +26,8 @@ def test_agent_trains_and_saves_its_tde(tmp_path, agent):
     assert len(table(out)) == 2
     assert (out / "tde.pt").is_file()
     report = json.loads((out / "tde_report.json").read_text())
-    assert report["env_steps"] == 300  # 2 tasks x 150 transitions, apart from the 400 RL steps
+    assert report["env_steps"] == 2 * 300  # two fits (the default) of 2 tasks x 150, apart from the RL steps
+    assert len(report["fits"]) == 2 and report["fit"] in (0, 1)
     summary = json.loads(nsrl("eval", out, "--episodes", 1).stdout)
     assert summary["agent"] == agent
 
@@ -91,7 +92,7 @@ def test_refit_on_policy_data_resumes_exactly_and_reports_its_env_steps(tmp_path
     assert table(b) == table(a)
     report = json.loads((a / "tde_report.json").read_text())
     assert [r["at_env_step"] for r in report["refits"]] == [300, 500]
-    assert report["refit_env_steps"] == 2 * 2 * 60 and report["env_steps"] == 300  # the first fit's
+    assert report["refit_env_steps"] == 2 * 2 * 60 and report["env_steps"] == 2 * 300  # the first fit's two
     assert (a / "tde_refit.pt").is_file() and (a / "tde.pt").is_file()
     def untimed(refits):
         return [{k: v for k, v in r.items() if k not in ("seconds", "wall_s")} for r in refits]
@@ -111,9 +112,10 @@ def test_paper_flag_gives_the_papers_tde_whatever_the_additions_say():
     from nsrl.agents.tde_ogd import TDEAgentConfig
     from nsrl.tde import TDEConfig
 
-    cfg = TDEAgentConfig(refit_at=[100], filter_window=3, fit=TDEConfig(task_switch_prob=0.2, ae_steps=50),
-                         paper=True)
+    fit = TDEConfig(task_switch_prob=0.2, ae_steps=50, restarts=3, fits=2)
+    cfg = TDEAgentConfig(refit_at=[100], filter_window=3, fit=fit, paper=True)
     paper = cfg.effective()
     assert paper.refit_at == [] and paper.filter_window == 1 and paper.fit.task_switch_prob == 0.0
+    assert paper.fit.fits == 1 and paper.fit.restarts == 1  # the paper's one fit
     assert paper.fit.ae_steps == 50  # the other settings stay
     assert TDEAgentConfig(refit_at=[100]).effective().refit_at == [100]

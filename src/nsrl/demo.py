@@ -56,8 +56,8 @@ def demo_config(steps: int) -> RunConfig:
     cfg.train.log_every = 500
     # One torch thread: on 2 cores shared with anything else, multi-threaded torch collapses.
     cfg.train.threads = 1
-    fit = cfg.tde.fit  # a demo-sized fit: 8 tasks x 1000 transitions, a quarter of the GAN steps
-    fit.transitions, fit.gan_steps, fit.ae_steps = 1000, 250, 2000
+    fit = cfg.tde.fit  # a demo-sized fit: one fit of 8 tasks x 1000 transitions, a quarter of the GAN steps
+    fit.tasks, fit.fits, fit.transitions, fit.gan_steps, fit.ae_steps = 8, 1, 1000, 250, 2000
     return cfg
 
 

@@ -106,8 +106,9 @@ class TDEAgentConfig:
 
     paper: bool = False
     """``True``: the paper's TDE (Algorithm 1 as written) whatever the fields above say: each fixed
-    task collected on its own (``fit.task_switch_prob = 0``), no refits (``refit_at = []``), the
-    policy on one transition's ``v`` (``filter_window = 1``). The other settings are kept."""
+    task collected on its own (``fit.task_switch_prob = 0``), one fit (``fit.fits = 1``,
+    ``fit.restarts = 1``), no refits (``refit_at = []``), the policy on one transition's ``v``
+    (``filter_window = 1``). The other settings are kept."""
 
     def __post_init__(self) -> None:
         VFilter(self.filter_window, self.filter_reset_z)  # validates both, one line on error
@@ -125,7 +126,8 @@ class TDEAgentConfig:
         """The settings in force: with ``paper`` set, the paper's TDE (see ``paper``)."""
         if not self.paper:
             return self
-        return replace(self, refit_at=[], filter_window=1, fit=replace(self.fit, task_switch_prob=0.0))
+        fit = replace(self.fit, task_switch_prob=0.0, fits=1, restarts=1)
+        return replace(self, refit_at=[], filter_window=1, fit=fit)
 
     def refit_config(self, cyclegan: bool) -> TDEConfig:
         """The settings of each refit: ``fit``'s, with the ``refit_*`` overrides."""

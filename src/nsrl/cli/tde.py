@@ -10,6 +10,7 @@ from typing import Any
 
 from nsrl.cli.args import key_values
 from nsrl.errors import UsageError
+from nsrl.tde.config import TDEConfig
 
 
 def _add_env_flags(p: argparse.ArgumentParser, env_required: bool = True) -> None:
@@ -28,8 +29,9 @@ def add_tde_commands(subparsers: Any) -> None:
 
     f = sub.add_parser("fit", help="fit TDE on fixed tasks of an env and write the model file")
     _add_env_flags(f)
-    f.add_argument("--tasks", type=int, help="N fixed tasks (default 8)")
-    f.add_argument("--transitions", type=int, help="M random-policy transitions per task (default 2000)")
+    f.add_argument("--tasks", type=int, help=f"N fixed tasks (default {TDEConfig.tasks})")
+    f.add_argument("--transitions", type=int,
+                   help=f"M random-policy transitions per task (default {TDEConfig.transitions})")
     f.add_argument("--out", type=Path, required=True, help="model file to write (.pt)")
     f.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     f.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -124,11 +126,12 @@ def _print_fit_summary(report: dict[str, Any], out: Path) -> None:
         print(f"  {len(report['restarts'])} auto-encoder restarts, kept restart {report['restart']}"
               f" by {select}: "
               + "; ".join(f"{k}: " + ", ".join(f"{s[k]:.3f}" for s in report["restarts"])
-                          for k in ("v_linear", "consensus", "v_task_share")))
+                          for k in ("v_linear", "consensus", "v_task_share", "v_min_share")))
     if "fits" in report:
-        print(f"  {len(report['fits'])} independent fits, kept fit {report['fit']} by v_task_share on"
+        select = report["config"]["select"]
+        print(f"  {len(report['fits'])} independent fits, kept fit {report['fit']} by {select} on"
               " fresh tasks: "
-              + ", ".join(f"{f['v_task_share']:.3f}" for f in report["fits"]))
+              + ", ".join(f"{f[select]:.3f}" for f in report["fits"]))
     print(f"wrote {out}")
 
 

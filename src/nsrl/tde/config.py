@@ -27,8 +27,10 @@ class TDEConfig:
     ``s' = s + a + v``) are in ``docs/tde.md``.
     """
 
-    tasks: int = 8
-    """N, the fixed tasks sampled uniformly over the hidden bounds (Algorithm 1, first loop)."""
+    tasks: int = 16
+    """N, the fixed tasks sampled uniformly over the hidden bounds (Algorithm 1, first loop). 16,
+    not 8: with 8 a fit lost one of Nav2D's two hidden directions in about one seed of five; 16
+    lifted the probe's r2_v on every seed tried (``docs/tde.md``, "Failed fits")."""
     transitions: int = 2000
     """M, random-policy transitions collected per task."""
     task_sampling: str = "uniform"
@@ -124,22 +126,25 @@ class TDEConfig:
     ``dec(u', 0)``, which is scale-free but leaves ``u`` itself free to keep the task)."""
     log_every: int = 50
     """Steps between logged (window-averaged) losses in the report."""
-    fits: int = 1
+    fits: int = 2
     """Not in the paper. Independent fits (each its own fixed tasks, transitions, CycleGAN pairs and
     auto-encoder; fit 0 is the fit of the seed itself); the fit keeps the one ``select`` ranks first
     on ``check_tasks`` fresh fixed tasks (no true values needed; ``select = "consensus"`` is for
-    restarts only). Each costs a whole fit (``docs/tde.md``, "Failed fits")."""
+    restarts only). Each costs a whole fit. Two, with 16 tasks and ``v_min_share``, kept a worst
+    r2_v of 0.87 (Nav2D) and 0.93 (DroneWind) over 10 fresh fit seeds each (``docs/tde.md``,
+    "Failed fits"); an agent's ``tde.paper = true`` forces 1."""
     restarts: int = 1
     """Not in the paper. Auto-encoders trained on the same CycleGAN pairs from fresh
     initialisations; the fit keeps the one ``select`` ranks first (``docs/tde.md``, "Failed fits").
     Each restart costs one auto-encoder phase (about 90 s of a default Nav2D fit's 160 s)."""
-    select: str = "v_linear"
+    select: str = "v_min_share"
     """How the fit picks among ``restarts`` or ``fits``, from fresh fixed tasks of its own (task
     identity only, no true hidden values; :mod:`nsrl.tde.quality`): ``v_linear`` (a task's mean
     transition read linearly from its mean ``v``), ``consensus`` (the restart whose ``v`` the
     others' predict best, linearly; restarts only, 3 or more), ``v_task_share`` (the share of
     ``v``'s spread the task explains) or ``v_min_share`` (that share along ``v``'s weakest leading
-    axis: low where ``v`` lost one of the hidden directions)."""
+    axis: low where ``v`` lost one of the hidden directions; the default, as it ranks fits like the
+    probe: Spearman 0.92 over 44 Nav2D models)."""
     check_tasks: int = 40
     """Fresh fixed tasks, 100 random-policy transitions each, on which ``select`` scores the
     restarts (drawn with a seed of their own: not the fit's tasks, not a probe's)."""
