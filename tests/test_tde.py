@@ -665,7 +665,7 @@ def test_independent_fits_keep_the_one_whose_v_tells_fresh_tasks_apart_best() ->
                         progress=False)
     mins = [f["v_min_share"] for f in by_min["fits"]]
     assert [f["v_task_share"] for f in by_min["fits"]] == shares and by_min["fit"] == int(np.argmax(mins))
-    with pytest.raises(UsageError, match="ranks restarts, not independent fits"):
+    with pytest.raises(UsageError, match=r"ranks restarts, not independent fits \(fits = 3\): set fits = 1"):
         config_from_dict({**tiny, "fits": 3, "select": "consensus", "restarts": 3})
     with pytest.raises(UsageError, match="collects each fit's own transitions"):
         fit_tde(env, config_from_dict({**tiny, "fits": 2}), seed=3, progress=False,

@@ -172,7 +172,8 @@ class TDEConfig:
                 raise UsageError(f"TDE config {f} must be a non-empty list of positive integers, got {sizes}")
             setattr(self, f, sizes)
         if self.select == "consensus" and self.fits > 1:
-            raise UsageError("TDE config select = 'consensus' ranks restarts, not independent fits")
+            raise UsageError(f"TDE config select = 'consensus' ranks restarts, not independent fits"
+                             f" (fits = {self.fits}): set fits = 1")
         if self.select == "consensus" and self.restarts < 3:
             raise UsageError(f"TDE config select = 'consensus' needs restarts >= 3, got {self.restarts}")
         if self.check_tasks < 10:
