@@ -2,9 +2,9 @@
 
 For each fit seed: ``fit_tde`` with ``restarts = R`` (``--restarts``): the fit's own collection and
 CycleGAN pairs, then the auto-encoder R times from fresh initialisations on the same pairs
-(restart 0 is exactly today's fit, ``nsrl tde fit --seed S``); or with ``fits = F`` (``--fits``): F
-independent whole fits (fit 0 is today's fit), of which the fit keeps the one its ``select`` ranks
-first on fresh tasks. Each candidate model is probed
+(restart 0 is exactly one plain fit, ``nsrl tde fit --seed S --set fits=1``); or with ``fits = F``
+(``--fits``): F independent whole fits (fit 0 is that plain fit of the seed), of which the fit
+keeps the one its ``select`` ranks first on fresh tasks. Each candidate model is probed
 against the true hidden values (linear and nearest-neighbour probes, two probe seeds), beside the
 criteria the fit itself computes without true values (:func:`nsrl.tde.fit.restart_scores`, on
 ``check_tasks`` fresh fixed tasks of its own):
@@ -112,7 +112,7 @@ def summary(rows: list[dict[str, Any]]) -> str:
             picked[c].append(statistics.fmean(best["r2_v"]))
     lines.append("")
     lines.append(f"Per fit seed ({', '.join(map(str, seeds))}), the probe's r2_v of the {kind} each"
-                 f" criterion picks ({kind} 0 = today's fit):")
+                 f" criterion picks ({kind} 0 = one plain fit):")
     lines.append("")
     lines.append("| pick | " + " | ".join(map(str, seeds)) + " | worst | mean |")
     lines.append("|---|" + "---|" * (len(seeds) + 2))
@@ -144,7 +144,8 @@ def main() -> None:
     if any(x < 0 for x in [*args.fit_seeds, *args.probe_seeds]):
         ap.error("--fit-seeds and --probe-seeds must be >= 0")
     try:
-        cfg = config_from_dict(key_values(args.set, "--set"))
+        sets = {**key_values(args.set, "--set"), "restarts": args.restarts, "fits": args.fits}
+        cfg = config_from_dict(sets)
         make_env(args.env, hidden=args.hidden or None).close()
     except UsageError as e:
         ap.error(str(e))

@@ -1,7 +1,8 @@
 """What each of TDE's choices buys: fit a TDE per variant of ``TDEConfig`` and probe it.
 
 Every variant is the default fit (today two fits of 16 tasks x 2000 random-policy transitions; the
-committed results ran at the former default, one fit of 8 tasks: ``--set tasks=8 --set fits=1``) with
+committed results ran at the former defaults, one fit of 8 tasks collected one at a time with 4000
+auto-encoder steps: ``--set tasks=8 --set fits=1 --set task_switch_prob=0 --set ae_steps=4000``) with
 one field changed, fitted once per fit seed (``--seeds``); each fitted model is scored by ``nsrl tde
 probe``'s linear probe under several probe seeds (``--probe-seeds``), so the spread of the probe
 itself and of the fit show beside the effect of the change. Results are appended to ``--out``
@@ -102,7 +103,7 @@ def main() -> None:
     ap.add_argument("--hidden", action="append", metavar="NAME=LOW:HIGH")
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), metavar="NAME")
     ap.add_argument("--set", action="append", metavar="KEY=VALUE", help="applied to every variant")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="fit seeds, one fit each")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="fit seeds, one (default) fit each")
     ap.add_argument("--probe-seeds", type=int, nargs="+", default=[2, 7])
     ap.add_argument("--probe-tasks", type=int, default=200)
     ap.add_argument("--probe-transitions", type=int, default=100)

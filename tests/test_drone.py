@@ -305,5 +305,5 @@ def test_tde_ogd_smoke_run(tmp_runs):
     out = tmp_runs / "tde-ogd"
     nsrl("train", *DRONE, "--agent", "tde-ogd", "--steps", 300, "--out", out, *TINY_TDE, *TDE_FAST)
     assert (out / "tde.pt").is_file()
-    assert json.loads((out / "tde_report.json").read_text())["env_steps"] == 2 * 300  # 2 fits
+    assert json.loads((out / "tde_report.json").read_text())["env_steps"] == 300
 

@@ -14,7 +14,7 @@ from nsrl.experiments.evaluation import HiddenLog, bin_index, play
 from nsrl.rollout import Rollout, ZeroActionAgent
 
 TINY_TDE = [f"--set=tde.fit.{kv}" for kv in (
-    "tasks=3", "transitions=60", "gan_steps=5", "ae_steps=5", "ae_layers=[16]", "gen_layers=[16]",
+    "fits=1", "tasks=3", "transitions=60", "gan_steps=5", "ae_steps=5", "ae_layers=[16]", "gen_layers=[16]",
     "disc_layers=[16]", "u_dim=4")]
 
 

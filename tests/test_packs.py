@@ -315,8 +315,8 @@ def test_ogd_in_a_pack_projects_each_seed_against_its_own_window_as_alone(adam):
         assert pack.pop_removed_mean(k) == single[s].pop_removed_mean()
 
 
-TINY_TDE = ["--set", "tde.fit.tasks=3", "--set", "tde.fit.transitions=50", "--set", "tde.fit.gan_steps=10",
-            "--set", "tde.fit.ae_steps=10"]
+TINY_TDE = ["--set", "tde.fit.fits=1", "--set", "tde.fit.tasks=3", "--set", "tde.fit.transitions=50",
+            "--set", "tde.fit.gan_steps=10", "--set", "tde.fit.ae_steps=10"]
 
 
 @pytest.mark.parametrize("agent, extra", [("tde-ogd", []), ("te-ogd", ["--set", "tde.refit_at=[300]",

@@ -38,7 +38,7 @@ def trajectory(agent: str, seed: int, tmp_path, steps: int = 600, **sections) ->
 
 
 def test_every_agent_at_a_seed_sees_the_same_hidden_trajectory(tmp_path):
-    tiny_tde = {"fit": {"tasks": 3, "transitions": 50, "gan_steps": 5, "ae_steps": 5},
+    tiny_tde = {"fit": {"fits": 1, "tasks": 3, "transitions": 50, "gan_steps": 5, "ae_steps": 5},
                 "refit_at": [300], "refit_tasks": 2, "refit_transitions": 40, "refit_ae_steps": 5}
     sac = trajectory("sac", 5, tmp_path)
     assert len(np.unique(sac, axis=0)) > 10  # it moves (dynamics high: about 60 changes)

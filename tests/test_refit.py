@@ -18,7 +18,7 @@ def small_agent(window: int):
     cfg = RunConfig(agent="tde-ogd")
     cfg.sac.hidden_sizes, cfg.sac.batch_size, cfg.sac.learning_starts = [16, 16], 16, 50
     fit = cfg.tde.fit
-    fit.tasks, fit.transitions, fit.gan_steps, fit.ae_steps, fit.batch_size = 2, 100, 5, 10, 32
+    fit.fits, fit.tasks, fit.transitions, fit.gan_steps, fit.ae_steps, fit.batch_size = 1, 2, 100, 5, 10, 32
     fit.ae_layers, fit.gen_layers, fit.disc_layers, fit.u_dim = (16,), (16,), (16,), 4
     cfg.tde.filter_window, cfg.tde.refit_at, cfg.tde.refit_transitions = window, [10**9], 40
     fit.task_switch_prob = 0.0 if window == 1 else 0.2  # the refit's stream switches tasks too

@@ -125,8 +125,8 @@ def test_fit_restarts_keeps_todays_fit_as_restart_0_and_scores_every_restart(tmp
     rows = [json.loads(line) for line in (out / "rows.jsonl").read_text().splitlines()]
     assert [r["restart"] for r in rows] == [0, 1, 2] and all(len(r["r2_v_knn"]) == 2 for r in rows)
     assert "Spearman with the probe's r2_v over 3 models" in text and (out / "summary.md").is_file()
-    cfg = config_from_dict({"tasks": 4, "transitions": 100, "gan_steps": 5, "ae_steps": 20, "ae_layers": [16],
-                            "gen_layers": [16], "disc_layers": [16], "check_tasks": 10})
+    cfg = config_from_dict({"fits": 1, "tasks": 4, "transitions": 100, "gan_steps": 5, "ae_steps": 20,
+                            "ae_layers": [16], "gen_layers": [16], "disc_layers": [16], "check_tasks": 10})
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as the study ran
     try:
@@ -162,9 +162,9 @@ def test_inference_vs_return_ranks_within_cells_apart_from_the_cells_difficulty(
 def test_inference_vs_return_probes_each_run_once(tmp_path):
     from conftest import FAST, PENDULUM, nsrl
 
-    tiny = [f"--set=tde.fit.{kv}" for kv in ("tasks=3", "transitions=60", "gan_steps=5", "ae_steps=5",
-                                             "ae_layers=[16]", "gen_layers=[16]", "disc_layers=[16]",
-                                             "u_dim=4")]
+    tiny = [f"--set=tde.fit.{kv}" for kv in ("fits=1", "tasks=3", "transitions=60", "gan_steps=5",
+                                             "ae_steps=5", "ae_layers=[16]", "gen_layers=[16]",
+                                             "disc_layers=[16]", "u_dim=4")]
     for seed in (0, 1):
         nsrl("train", *PENDULUM, "--agent", "tde", "--steps", 200, "--seed", seed, "--out",
              tmp_path / "runs" / f"tde-{seed}", *FAST, *tiny)

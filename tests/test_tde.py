@@ -67,7 +67,7 @@ def drift_env() -> NonStationary:
 
 
 #: Small and short: the toy's decomposition in about 15 s on one thread.
-TOY = dict(tasks=6, transitions=400, gan_steps=400, ae_steps=1200, batch_size=64, gen_layers=(64, 64),
+TOY = dict(fits=1, tasks=6, transitions=400, gan_steps=400, ae_steps=1200, batch_size=64, gen_layers=(64, 64),
            disc_layers=(64, 64), ae_layers=(64, 64), u_dim=8)
 #: Tiny: for plumbing (files, determinism, CLI), not quality.
 TINY = dict(fits=1, tasks=3, transitions=40, gan_steps=5, ae_steps=5, batch_size=16, gen_layers=(8,),
@@ -497,7 +497,7 @@ def test_cli_fit_probe_and_overwrite(tmp_path: Path) -> None:
                     "--out", str(out), *_tiny_sets(), "--report", str(tmp_path / "rep.json"))
     assert rc == 0 and out.is_file() and "wrote" in text and "final ae losses" in text
     assert "fit quality (its own 4 tasks, no true values): v_task_share" in text
-    assert json.loads((tmp_path / "rep.json").read_text())["env_steps"] == 2 * 120  # two fits (the default)
+    assert json.loads((tmp_path / "rep.json").read_text())["env_steps"] == 2 * 120 + 40 * 100  # 2 fits
     assert "2 independent fits, kept fit" in text and "by v_min_share on fresh tasks" in text
     with pytest.raises(UsageError, match="--force"):
         _cli("tde", "fit", *env, "--tasks", "4", "--seed", "0", "--out", str(out))
@@ -659,7 +659,9 @@ def test_independent_fits_keep_the_one_whose_v_tells_fresh_tasks_apart_best() ->
     assert [f["seed"] for f in report["fits"]] == [3, fit_seed(3, 1), fit_seed(3, 2)]
     shares = [f["v_task_share"] for f in report["fits"]]
     assert report["fit"] == int(np.argmax(shares)) and len(set(shares)) == 3
-    assert report["env_steps"] == 3 * plain_report["env_steps"]  # every fit's collection counts
+    # Every fit's collection counts, and the 10 x 100 check transitions that chose between them.
+    assert report["env_steps"] == 3 * plain_report["env_steps"] + 10 * 100
+    assert report["seconds"]["check"] > 0
     # Another criterion, the same three fits, scored on the same check set: its own pick.
     _, by_min = fit_tde(env, config_from_dict({**tiny, "fits": 3, "select": "v_min_share"}), seed=3,
                         progress=False)

@@ -6,7 +6,8 @@ import json
 import pytest
 from conftest import PENDULUM, nsrl
 
-TINY_TDE = ["--set", "tde.fit.tasks=2", "--set", "tde.fit.transitions=150", "--set", "tde.fit.gan_steps=10",
+TINY_TDE = ["--set", "tde.fit.fits=1", "--set", "tde.fit.tasks=2", "--set", "tde.fit.transitions=150",
+            "--set", "tde.fit.gan_steps=10",
             "--set", "tde.fit.ae_steps=20", "--set", "tde.fit.batch_size=32",
             "--set", "tde.fit.ae_layers=[16]", "--set", "tde.fit.gen_layers=[16]",
             "--set", "tde.fit.disc_layers=[16]", "--set", "tde.fit.u_dim=4"]
@@ -22,11 +23,14 @@ def table(run):
 @pytest.mark.parametrize("agent", ["tde-ogd", "tde", "te-ogd"])
 def test_agent_trains_and_saves_its_tde(tmp_path, agent):
     out = tmp_path / agent
-    nsrl("train", *PENDULUM, "--agent", agent, "--steps", 400, "--out", out, *TINY_TDE, *FAST)
+    two_fits = ["--set", "tde.fit.fits=2", "--set", "tde.fit.check_tasks=10"]  # the default is 2
+    nsrl("train", *PENDULUM, "--agent", agent, "--steps", 400, "--out", out, *TINY_TDE, *two_fits, *FAST)
     assert len(table(out)) == 2
     assert (out / "tde.pt").is_file()
     report = json.loads((out / "tde_report.json").read_text())
-    assert report["env_steps"] == 2 * 300  # two fits (the default) of 2 tasks x 150, apart from the RL steps
+    # Two fits of 2 tasks x 150 and the 10 x 100 check transitions that chose between them, apart
+    # from the 400 RL steps.
+    assert report["env_steps"] == 2 * 300 + 10 * 100
     assert len(report["fits"]) == 2 and report["fit"] in (0, 1)
     summary = json.loads(nsrl("eval", out, "--episodes", 1).stdout)
     assert summary["agent"] == agent
@@ -92,7 +96,7 @@ def test_refit_on_policy_data_resumes_exactly_and_reports_its_env_steps(tmp_path
     assert table(b) == table(a)
     report = json.loads((a / "tde_report.json").read_text())
     assert [r["at_env_step"] for r in report["refits"]] == [300, 500]
-    assert report["refit_env_steps"] == 2 * 2 * 60 and report["env_steps"] == 2 * 300  # the first fit's two
+    assert report["refit_env_steps"] == 2 * 2 * 60 and report["env_steps"] == 300  # the first fit's
     assert (a / "tde_refit.pt").is_file() and (a / "tde.pt").is_file()
     def untimed(refits):
         return [{k: v for k, v in r.items() if k not in ("seconds", "wall_s")} for r in refits]
@@ -117,5 +121,7 @@ def test_paper_flag_gives_the_papers_tde_whatever_the_additions_say():
     paper = cfg.effective()
     assert paper.refit_at == [] and paper.filter_window == 1 and paper.fit.task_switch_prob == 0.0
     assert paper.fit.fits == 1 and paper.fit.restarts == 1  # the paper's one fit
+    consensus = TDEConfig(fits=1, restarts=3, select="consensus")  # needs restarts: moot with one fit
+    assert TDEAgentConfig(fit=consensus, paper=True).effective().fit.restarts == 1
     assert paper.fit.ae_steps == 50  # the other settings stay
     assert TDEAgentConfig(refit_at=[100]).effective().refit_at == [100]

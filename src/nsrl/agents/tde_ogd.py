@@ -126,7 +126,8 @@ class TDEAgentConfig:
         """The settings in force: with ``paper`` set, the paper's TDE (see ``paper``)."""
         if not self.paper:
             return self
-        fit = replace(self.fit, task_switch_prob=0.0, fits=1, restarts=1)
+        select = "v_min_share" if self.fit.select == "consensus" else self.fit.select  # moot with one fit
+        fit = replace(self.fit, task_switch_prob=0.0, fits=1, restarts=1, select=select)
         return replace(self, refit_at=[], filter_window=1, fit=fit)
 
     def refit_config(self, cyclegan: bool) -> TDEConfig:

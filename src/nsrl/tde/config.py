@@ -23,8 +23,8 @@ class TDEConfig:
 
     The paper's appendix of hyperparameters is not available: every default below is our choice,
     with its reason. Those marked "not in the paper" are additions, each off with a weight of 0 or
-    a flag. The measurements behind the defaults (fits of ``nsrl/Nav2D-v0`` and of a toy env
-    ``s' = s + a + v``) are in ``docs/tde.md``.
+    a flag (``fits`` and ``restarts``: off at 1). The measurements behind the defaults (fits of
+    ``nsrl/Nav2D-v0`` and of a toy env ``s' = s + a + v``) are in ``docs/tde.md``.
     """
 
     tasks: int = 16
@@ -136,7 +136,7 @@ class TDEConfig:
     restarts: int = 1
     """Not in the paper. Auto-encoders trained on the same CycleGAN pairs from fresh
     initialisations; the fit keeps the one ``select`` ranks first (``docs/tde.md``, "Failed fits").
-    Each restart costs one auto-encoder phase (about 90 s of a default Nav2D fit's 160 s)."""
+    Each restart costs one auto-encoder phase (about 90 s of a one-fit, 8-task Nav2D fit's 160 s)."""
     select: str = "v_min_share"
     """How the fit picks among ``restarts`` or ``fits``, from fresh fixed tasks of its own (task
     identity only, no true hidden values; :mod:`nsrl.tde.quality`): ``v_linear`` (a task's mean

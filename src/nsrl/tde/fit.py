@@ -71,7 +71,7 @@ def fit_tde(
         stream: where progress goes (default stderr).
         data: already collected transitions (skips phase 1; ``cfg.tasks``/``transitions`` unused).
         restart_models: with ``cfg.restarts > 1``, every restart's model is appended here (restart
-            0 first), the chosen one among them.
+            0 first), the chosen one among them; with ``cfg.fits > 1`` too, every fit's restarts.
         fit_models: with ``cfg.fits > 1``, every independent fit's model is appended here (fit 0,
             today's fit of ``seed``, first).
 
@@ -84,6 +84,8 @@ def fit_tde(
         ``restarts`` (each restart's :func:`restart_scores`) and ``restart`` (the one kept); with
         ``cfg.fits > 1`` the kept fit's report, with ``fits`` (each fit's seed and score) and
         ``fit`` (the one kept), its ``env_steps`` and ``seconds`` those of all fits together.
+        Restarts and fits are scored on fresh check tasks: their env steps count in ``env_steps``
+        (:func:`check_steps`), their time in ``seconds["check"]``.
     """
     cfg = cfg or TDEConfig()
     if cfg.fits > 1:
@@ -169,13 +171,16 @@ def _best_of_fits(
         model, report = fit_tde(env, one, fit_seed(seed, k), progress, stream, None, restart_models)
         models.append(model)
         reports.append(report)
+    t0 = time.perf_counter()
     scores = restart_scores(models, env, cfg, seed)  # every criterion, on one common check set
+    check_s = time.perf_counter() - t0
     best = max(range(len(models)), key=lambda k: scores[k][cfg.select])
+    seconds = {phase: sum(r["seconds"].get(phase, 0.0) for r in reports) for phase in reports[0]["seconds"]}
+    seconds["check"] = seconds.get("check", 0.0) + check_s
     report = {**reports[best], "config": config_dict(cfg), "fit": best,
               "fits": [{"seed": fit_seed(seed, k), **scores[k]} for k in range(cfg.fits)],
-              "env_steps": sum(r["env_steps"] for r in reports),
-              "seconds": {phase: sum(r["seconds"].get(phase, 0.0) for r in reports)
-                          for phase in reports[0]["seconds"]}}
+              "env_steps": sum(r["env_steps"] for r in reports) + check_steps(cfg),
+              "seconds": seconds}
     if fit_models is not None:
         fit_models.extend(models)
     return models[best], report
@@ -228,6 +233,13 @@ def _train_on_data(
 
 #: Mixed into a fit's seed for the fresh tasks its restarts are scored on (not the fit's, not a probe's).
 CHECK_SALT = 0xC4EC
+#: Random-policy transitions per fresh check task.
+CHECK_TRANSITIONS = 100
+
+
+def check_steps(cfg: TDEConfig) -> int:
+    """The env steps of :func:`check_transitions` (counted in a fit's ``env_steps``)."""
+    return cfg.check_tasks * CHECK_TRANSITIONS
 
 
 def check_transitions(env: EnvSource, cfg: TDEConfig, seed: int) -> np.ndarray:
@@ -235,7 +247,7 @@ def check_transitions(env: EnvSource, cfg: TDEConfig, seed: int) -> np.ndarray:
     which restarts and independent fits are scored; their seed is salted, so they are neither the
     fit's tasks nor a probe's."""
     ns = as_nonstationary(env)
-    check = collect_task_data(ns, cfg.check_tasks, 100, int(seed) * 7919 + CHECK_SALT)
+    check = collect_task_data(ns, cfg.check_tasks, CHECK_TRANSITIONS, int(seed) * 7919 + CHECK_SALT)
     ns.set_task(None)
     return check.tau_NMT
 
@@ -263,6 +275,7 @@ def _fit_on_data(
     pairs, buffer, x_NMT = _pairs(model, data, cfg, rng, bars, seconds, losses)
     seconds["autoencoder"] = _autoencoder(model, buffer, x_NMT, cfg, rng, bars, losses)
     extra: dict[str, Any] = {}
+    env_steps = int(data.env_steps)
     if cfg.restarts > 1:
         if env is None:
             raise UsageError("TDE restarts score their fits on fresh tasks: give the env, not only data")
@@ -274,15 +287,18 @@ def _fit_on_data(
                 [int(seed), 0xF17, r]), bars, own, f"tde autoencoder, restart {r}")
             models.append(again)
             ae_losses.append(own)
+        t0 = time.perf_counter()
         scores = restart_scores(models, env, cfg, seed)
+        seconds["check"] = time.perf_counter() - t0
         chosen = max(range(len(models)), key=lambda k: scores[k][cfg.select])
         model = models[chosen]
         losses = {**{k: v for k, v in losses.items() if not k.startswith("ae/")}, **ae_losses[chosen]}
         extra = {"restarts": scores, "restart": chosen}
+        env_steps += check_steps(cfg)
         if restart_models is not None:
             restart_models.extend(models)
     report = {
-        "seed": int(seed), "env_steps": int(data.env_steps), "hidden_names": list(data.hidden_names),
+        "seed": int(seed), "env_steps": env_steps, "hidden_names": list(data.hidden_names),
         "tasks": data.tasks_NH.tolist(), "pairs": [list(p) for p in pairs], "losses": losses,
         "seconds": seconds, "config": config_dict(cfg), "quality": fit_quality(model, data.tau_NMT, seed),
         **extra,
