@@ -36,6 +36,7 @@ from nsrl.tde import TDEConfig, TDEModel, fit_tde
 from nsrl.tde.data import collect_policy_task_data
 from nsrl.tde.filter import VFilter
 from nsrl.tde.fit import refit_tde
+from nsrl.tde.store import FitStore
 
 TDE_FILE = "tde.pt"
 TDE_REPORT = "tde_report.json"
@@ -227,7 +228,8 @@ def obtain_tde(b: AgentBuild, fit_cfg: TDEConfig, file: str) -> tuple[TDEModel, 
             "fitting a TDE needs fresh envs: pass a callable that makes the env (not an env instance),"
             " or a fitted TDE (tde.file)"
         )
-    model, report = fit_tde(b.make_env, fit_cfg, seed=b.seed)
+    # runs that share a fit's inputs share the fit (NSRL_TDE_FITS, set by sweeps: nsrl.tde.store)
+    model, report = fit_tde(b.make_env, fit_cfg, seed=b.seed, store=FitStore.from_environ())
     return model, report
 
 

@@ -45,6 +45,7 @@ from nsrl.tde.loss_log import LossLog
 from nsrl.tde.networks import TDEModel
 from nsrl.tde.probe import encode_all
 from nsrl.tde.quality import consensus, fit_quality, v_linear
+from nsrl.tde.store import FitStore, fit_key
 
 __all__ = ["PAIRINGS", "PairedBuffer", "TDEConfig", "choose_pairs", "config_dict",
            "config_from_dict", "fit_tde", "new_model", "paired_transitions", "refit_tde", "within_task_std"]
@@ -59,6 +60,7 @@ def fit_tde(
     data: TaskData | None = None,
     restart_models: list[TDEModel] | None = None,
     fit_models: list[TDEModel] | None = None,
+    store: FitStore | None = None,
 ) -> tuple[TDEModel, dict[str, Any]]:
     """Fit TDE on ``env`` (an nsrl non-stationary env, or a callable making one): Algorithm 1.
 
@@ -86,10 +88,14 @@ def fit_tde(
         ``fit`` (the one kept), its ``env_steps`` and ``seconds`` those of all fits together.
         Restarts and fits are scored on fresh check tasks: their env steps count in ``env_steps``
         (:func:`check_steps`), their time in ``seconds["check"]``.
+
+        store: a :class:`~nsrl.tde.store.FitStore`: each fit without restarts is loaded from it when
+            it holds one with the same inputs, else trained and put there (the same bits either
+            way); ``report["store"]`` says which, per fit with ``cfg.fits > 1``.
     """
     cfg = cfg or TDEConfig()
     if cfg.fits > 1:
-        return _best_of_fits(env, cfg, seed, progress, stream, data, restart_models, fit_models)
+        return _best_of_fits(env, cfg, seed, progress, stream, data, restart_models, fit_models, store)
     bars = Display(stream, enabled=progress)
     seconds: dict[str, float] = {}
     with torch.random.fork_rng(devices=[]):
@@ -104,8 +110,11 @@ def fit_tde(
                                          sampling=cfg.task_sampling)
             ns.set_task(None)
         seconds["collect"] = time.perf_counter() - t0
-        model, report = _fit_on_data(data, cfg, seed, rng, bars, seconds, env, restart_models)
-    return model, report
+        if store is None or cfg.restarts > 1:
+            return _fit_on_data(data, cfg, seed, rng, bars, seconds, env, restart_models)
+        fitted = data
+        return store.fit(fit_key(fitted, config_dict(cfg), seed, rng), fitted.obs_dim, fitted.act_dim,
+                         lambda: _fit_on_data(fitted, cfg, seed, rng, bars, seconds, env, restart_models))
 
 
 def refit_tde(
@@ -159,7 +168,7 @@ def fit_seed(seed: int, k: int) -> int:
 
 def _best_of_fits(
     env: EnvSource, cfg: TDEConfig, seed: int, progress: bool, stream: TextIO | None, data: TaskData | None,
-    restart_models: list[TDEModel] | None, fit_models: list[TDEModel] | None,
+    restart_models: list[TDEModel] | None, fit_models: list[TDEModel] | None, store: FitStore | None,
 ) -> tuple[TDEModel, dict[str, Any]]:
     """``cfg.fits`` independent fits (each its own tasks, transitions, pairs and auto-encoder), the one
     ``cfg.select`` ranks first on fresh fixed tasks (:func:`restart_scores`, no true values) kept."""
@@ -168,7 +177,8 @@ def _best_of_fits(
     one = replace(cfg, fits=1)
     models, reports = [], []
     for k in range(cfg.fits):
-        model, report = fit_tde(env, one, fit_seed(seed, k), progress, stream, None, restart_models)
+        model, report = fit_tde(env, one, fit_seed(seed, k), progress, stream, None, restart_models,
+                                store=store)
         models.append(model)
         reports.append(report)
     t0 = time.perf_counter()
@@ -181,6 +191,8 @@ def _best_of_fits(
               "fits": [{"seed": fit_seed(seed, k), **scores[k]} for k in range(cfg.fits)],
               "env_steps": sum(r["env_steps"] for r in reports) + check_steps(cfg),
               "seconds": seconds}
+    if store is not None:
+        report["store"] = [r.get("store") for r in reports]
     if fit_models is not None:
         fit_models.extend(models)
     return models[best], report

@@ -12,6 +12,10 @@ from nsrl.agents import PACKS
 from nsrl.experiments.config import seedless
 from nsrl.experiments.sweep.progress import Progress
 from nsrl.experiments.sweep.spec import SweepRun, status
+from nsrl.tde.store import STORE_ENV
+
+#: The folder beside a sweep's runs where they share their TDE fits.
+FITS_DIR = "tde_fits"
 
 
 def die_with_parent() -> None:
@@ -37,10 +41,19 @@ def last_line(stderr: str) -> str:
     return lines[-1] if lines else ""
 
 
+def run_environ(run: SweepRun) -> dict[str, str]:
+    """The environment of ``run``'s process: one torch thread unless its config says more, and the
+    TDE fits shared by the runs beside it in ``tde_fits/`` (:mod:`nsrl.tde.store`; a
+    ``NSRL_TDE_FITS`` already set, empty included, is kept)."""
+    env = {**os.environ, "OMP_NUM_THREADS": str(run.config.train.threads or 1)}
+    env.setdefault(STORE_ENV, str(run.out.parent / FITS_DIR))
+    return env
+
+
 def train_once(run: SweepRun) -> tuple[int, str]:
     """One ``nsrl train`` process for ``run`` (start or resume); ``(exit status, last error line)``."""
     cmd = train_argv(run)
-    env = {**os.environ, "OMP_NUM_THREADS": str(run.config.train.threads or 1)}
+    env = run_environ(run)
     proc = subprocess.run([sys.executable, "-m", "nsrl.cli", *cmd], capture_output=True, text=True, env=env,
                           preexec_fn=die_with_parent if sys.platform == "linux" else None)
     return proc.returncode, last_line(proc.stderr)
@@ -49,7 +62,7 @@ def train_once(run: SweepRun) -> tuple[int, str]:
 def train_pack_once(runs: list[SweepRun]) -> tuple[int, str]:
     """One process training the new ``runs`` (they differ only in their seed) as one pack."""
     args = [str(a) for r in runs for a in (r.config_file, r.out)]
-    env = {**os.environ, "OMP_NUM_THREADS": str(runs[0].config.train.threads or 1)}
+    env = run_environ(runs[0])
     cmd = [sys.executable, "-m", "nsrl.experiments.sweep.pack_worker", *args]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env,
                           preexec_fn=die_with_parent if sys.platform == "linux" else None)

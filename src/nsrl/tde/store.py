@@ -1,0 +1,152 @@
+"""A folder of finished TDE fits, shared by runs: one fit is trained once and loaded by the rest.
+
+A run of a TDE agent starts with a fit on fixed tasks (Algorithm 1), and that fit does not depend
+on the run's cell: the tasks are pinned while it collects, so the hidden process's ``dynamics`` and
+``uncertainty`` never act. The runs of one seed in the six cells of Fig. 4 therefore fit the same
+TDE six times. A :class:`FitStore` keeps each fit under a key made of **everything the fit is
+computed from**: the collected transitions and tasks themselves (bytes), the fit's settings, its
+seed, the state of both random generators when training starts, the nsrl source code, the torch
+version and the numerics (threads, matmul precision, CPU model). Equal keys mean the same inputs to
+the same deterministic computation, so a fit loaded from the store is the fit the run would have
+trained, bit for bit (``tests/test_tde_store.py`` checks whole runs against runs without a store).
+No assumption about which env settings matter is made: a setting that changed the collected data
+changes the key.
+
+Runs find the store through the ``NSRL_TDE_FITS`` environment variable (a folder; empty: none);
+``nsrl sweep`` and ``nsrl reproduce`` set it for their runs (``docs/runs.md``). Only fits without
+restarts are stored (``restarts = 1``, the default: restarts score candidates on check tasks that
+are not part of the key). Two processes that need the same fit at once do not both train it: the
+first holds a lock on the key while it trains, the second waits and then loads it (a fit whose
+process dies leaves no entry, and the lock goes with the process).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import hashlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import torch
+
+from nsrl.hardware import cpu_model
+from nsrl.tde.data import TaskData
+from nsrl.tde.networks import TDEModel
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: no lock, so two processes may train the same fit (the same bits)
+    fcntl = None  # type: ignore[assignment]
+
+#: The environment variable naming the store's folder (unset or empty: runs use no store).
+STORE_ENV = "NSRL_TDE_FITS"
+MODEL_FILE, REPORT_FILE = "tde.pt", "report.json"
+
+
+@functools.cache
+def source_digest() -> str:
+    """sha256 of every ``.py`` file of the installed nsrl package (paths and bytes): any change of
+    the code gives fits new keys."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def numerics_key() -> dict[str, Any]:
+    """What of the process's numerics a fit's bits depend on."""
+    return {"torch": torch.__version__, "threads": torch.get_num_threads(), "cpu": cpu_model(),
+            "matmul_precision": torch.get_float32_matmul_precision(), "python": sys.version.split()[0]}
+
+
+def fit_key(data: TaskData, config: dict[str, Any], seed: int, rng: np.random.Generator) -> str:
+    """The key of a fit on ``data`` with settings ``config`` (:func:`~nsrl.tde.config.config_dict`)
+    and ``seed``, trained from the current torch RNG state and ``rng``'s state."""
+    h = hashlib.sha256()
+    for arr in (data.tau_NMT, data.tasks_NH):
+        a = np.ascontiguousarray(arr)
+        h.update(f"{a.dtype.str}{a.shape}".encode() + a.tobytes())
+    h.update(torch.random.get_rng_state().numpy().tobytes())
+    meta = {"config": config, "seed": int(seed), "rng": rng.bit_generator.state,
+            "hidden": list(data.hidden_names), "dims": [data.obs_dim, data.act_dim, bool(data.discrete)],
+            "env_steps": int(data.env_steps), "code": source_digest(), **numerics_key()}
+    h.update(json.dumps(meta, sort_keys=True, default=str).encode())
+    return h.hexdigest()
+
+
+class FitStore:
+    """Finished fits under ``root``: ``root/<key[:2]>/<key>/{tde.pt, report.json}``."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+
+    @classmethod
+    def from_environ(cls) -> FitStore | None:
+        """The store ``NSRL_TDE_FITS`` names, or ``None``."""
+        root = os.environ.get(STORE_ENV, "")
+        return cls(root) if root else None
+
+    def _entry(self, key: str) -> Path:
+        return self.root / key[:2] / key
+
+    def get(self, key: str, obs_dim: int, act_dim: int) -> tuple[TDEModel, dict[str, Any]] | None:
+        """The stored fit of ``key`` (model, report), or ``None``."""
+        entry = self._entry(key)
+        if not (entry / REPORT_FILE).is_file():
+            return None
+        report = json.loads((entry / REPORT_FILE).read_text())
+        return TDEModel.load(entry / MODEL_FILE, obs_dim, act_dim), report
+
+    def put(self, key: str, model: TDEModel, report: dict[str, Any]) -> None:
+        """Store a finished fit (written aside, then renamed into place: an entry is whole or absent)."""
+        entry = self._entry(key)
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{key[:8]}-", dir=entry.parent))
+        try:
+            model.save(tmp / MODEL_FILE)
+            (tmp / REPORT_FILE).write_text(json.dumps(report, default=str))  # the report file last
+            os.replace(tmp, entry)
+        except OSError:
+            if not (entry / REPORT_FILE).is_file():
+                raise
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    @contextlib.contextmanager
+    def claim(self, key: str) -> Iterator[None]:
+        """Hold ``key``'s lock (waiting for another process that holds it) while its fit is trained."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        if fcntl is None:
+            yield
+            return
+        lock: IO[str] = open(self.root / f".{key}.lock", "a")  # noqa: SIM115 -- held across the yield
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+            lock.close()
+
+    def fit(self, key: str, obs_dim: int, act_dim: int,
+            train: Callable[[], tuple[TDEModel, dict[str, Any]]]) -> tuple[TDEModel, dict[str, Any]]:
+        """The fit of ``key``: loaded if stored (after waiting for a process that trains it now),
+        else ``train()``-ed and stored. The report says which (``report["store"]``)."""
+        found = self.get(key, obs_dim, act_dim)
+        if found is None:
+            with self.claim(key):
+                found = self.get(key, obs_dim, act_dim)
+                if found is None:
+                    model, report = train()
+                    self.put(key, model, report)
+                    return model, {**report, "store": {"key": key, "hit": False}}
+        model, report = found
+        return model, {**report, "store": {"key": key, "hit": True}}
