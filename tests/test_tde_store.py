@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 import torch
 from conftest import PENDULUM, nsrl
+from test_tde import TINY, drift_env
 from test_tde_agents import FAST, TINY_TDE, table
 
 from nsrl.experiments.sweep import local
 from nsrl.experiments.sweep.spec import expand
 from nsrl.tde.config import TDEConfig, config_dict
 from nsrl.tde.data import TaskData
-from nsrl.tde.fit import new_model
+from nsrl.tde.fit import config_from_dict, fit_tde, new_model
 from nsrl.tde.store import STORE_ENV, FitStore, fit_key
 
 TWO_FITS = ["--set", "tde.fit.fits=2", "--set", "tde.fit.check_tasks=10"]
@@ -86,6 +87,28 @@ def test_two_processes_wanting_one_fit_train_it_once(tmp_path):
     assert len(trained) == 1
     assert sorted(r["store"]["hit"] for _, r in results) == [False, True]
     assert [r["seed"] for _, r in results] == [0, 0]
+
+
+def test_of_two_fits_one_trains_while_another_process_trains_the_other(tmp_path):
+    cfg = config_from_dict({**TINY, "fits": 2, "check_tasks": 10})
+    _, ref = fit_tde(drift_env, cfg, seed=4, progress=False, store=FitStore(tmp_path / "ref"))
+    first, second = (s["key"] for s in ref["store"])
+    store, result = FitStore(tmp_path / "store"), []
+    with store.claim(first):  # another process trains fit 0 now
+        worker = threading.Thread(target=lambda: result.append(fit_tde(drift_env, cfg, seed=4, progress=False,
+                                                                         store=store)))
+        worker.start()
+        deadline = time.monotonic() + 60
+        # (has(), not get(): loading a model here would draw from the torch RNG the fit draws from)
+        while not store.has(second) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert store.has(second)  # fit 1 trained meanwhile, not waiting for fit 0
+        assert worker.is_alive() and not store.has(first)
+    # the other process ended without storing fit 0: the waiting run trains it itself
+    worker.join(60)
+    _, report = result[0]
+    assert [s["hit"] for s in report["store"]] == [False, False]
+    assert report["fit"] == ref["fit"] and json.dumps(report["fits"]) == json.dumps(ref["fits"])  # nan-safe
 
 
 def test_a_failed_fit_stores_nothing(tmp_path):

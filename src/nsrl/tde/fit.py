@@ -97,6 +97,17 @@ def fit_tde(
     if cfg.fits > 1:
         return _best_of_fits(env, cfg, seed, progress, stream, data, restart_models, fit_models, store)
     bars = Display(stream, enabled=progress)
+    fitted = _one_fit(env, cfg, seed, bars, data, restart_models, store, wait=True)
+    assert fitted is not None  # waiting, a fit is always had
+    return fitted
+
+
+def _one_fit(
+    env: EnvSource, cfg: TDEConfig, seed: int, bars: Display, data: TaskData | None,
+    restart_models: list[TDEModel] | None, store: FitStore | None, wait: bool,
+) -> tuple[TDEModel, dict[str, Any]] | None:
+    """One fit (``cfg.fits == 1``), from ``store`` where it holds it; ``None`` only with
+    ``wait=False`` where another process trains this fit now."""
     seconds: dict[str, float] = {}
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
@@ -114,7 +125,8 @@ def fit_tde(
             return _fit_on_data(data, cfg, seed, rng, bars, seconds, env, restart_models)
         fitted = data
         return store.fit(fit_key(fitted, config_dict(cfg), seed, rng), fitted.obs_dim, fitted.act_dim,
-                         lambda: _fit_on_data(fitted, cfg, seed, rng, bars, seconds, env, restart_models))
+                         lambda: _fit_on_data(fitted, cfg, seed, rng, bars, seconds, env, restart_models),
+                         wait=wait)
 
 
 def refit_tde(
@@ -175,12 +187,23 @@ def _best_of_fits(
     if data is not None:
         raise UsageError("TDE fits > 1 collects each fit's own transitions; give the env, not data")
     one = replace(cfg, fits=1)
-    models, reports = [], []
-    for k in range(cfg.fits):
-        model, report = fit_tde(env, one, fit_seed(seed, k), progress, stream, None, restart_models,
-                                store=store)
-        models.append(model)
-        reports.append(report)
+    bars = Display(stream, enabled=progress)
+    found: dict[int, tuple[TDEModel, dict[str, Any]]] = {}
+    pending = list(range(cfg.fits))
+    in_order = store is None or cfg.restarts > 1  # else first the fits nobody else trains now
+    while pending:
+        for k in list(pending):
+            got = _one_fit(env, one, fit_seed(seed, k), bars, None, restart_models, store, wait=in_order)
+            if got is not None:
+                found[k] = got
+                pending.remove(k)
+        if pending:  # each being trained by another process: wait for the first, then try again
+            k = pending.pop(0)
+            got = _one_fit(env, one, fit_seed(seed, k), bars, None, restart_models, store, wait=True)
+            assert got is not None
+            found[k] = got
+    models = [found[k][0] for k in range(cfg.fits)]
+    reports = [found[k][1] for k in range(cfg.fits)]
     t0 = time.perf_counter()
     scores = restart_scores(models, env, cfg, seed)  # every criterion, on one common check set
     check_s = time.perf_counter() - t0

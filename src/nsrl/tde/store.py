@@ -17,7 +17,8 @@ Runs find the store through the ``NSRL_TDE_FITS`` environment variable (a folder
 restarts are stored (``restarts = 1``, the default: restarts score candidates on check tasks that
 are not part of the key). Two processes that need the same fit at once do not both train it: the
 first holds a lock on the key while it trains, the second waits and then loads it (a fit whose
-process dies leaves no entry, and the lock goes with the process).
+process dies leaves no entry, and the lock goes with the process). Of a run's independent fits
+(``fits > 1``) it first trains those nobody else is training, and waits only for the rest.
 """
 
 from __future__ import annotations
@@ -98,10 +99,14 @@ class FitStore:
     def _entry(self, key: str) -> Path:
         return self.root / key[:2] / key
 
+    def has(self, key: str) -> bool:
+        """Whether the store holds the fit of ``key`` (without loading it)."""
+        return (self._entry(key) / REPORT_FILE).is_file()
+
     def get(self, key: str, obs_dim: int, act_dim: int) -> tuple[TDEModel, dict[str, Any]] | None:
         """The stored fit of ``key`` (model, report), or ``None``."""
         entry = self._entry(key)
-        if not (entry / REPORT_FILE).is_file():
+        if not self.has(key):
             return None
         report = json.loads((entry / REPORT_FILE).read_text())
         return TDEModel.load(entry / MODEL_FILE, obs_dim, act_dim), report
@@ -122,27 +127,37 @@ class FitStore:
             shutil.rmtree(tmp, ignore_errors=True)
 
     @contextlib.contextmanager
-    def claim(self, key: str) -> Iterator[None]:
-        """Hold ``key``'s lock (waiting for another process that holds it) while its fit is trained."""
+    def claim(self, key: str, wait: bool = True) -> Iterator[bool]:
+        """Hold ``key``'s lock while its fit is trained, waiting for another process that holds it;
+        with ``wait=False`` yields ``False`` at once instead of waiting (else ``True``)."""
         self.root.mkdir(parents=True, exist_ok=True)
         if fcntl is None:
-            yield
+            yield True
             return
         lock: IO[str] = open(self.root / f".{key}.lock", "a")  # noqa: SIM115 -- held across the yield
         try:
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            yield
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                yield False
+                return
+            try:
+                yield True
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
         finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
             lock.close()
 
-    def fit(self, key: str, obs_dim: int, act_dim: int,
-            train: Callable[[], tuple[TDEModel, dict[str, Any]]]) -> tuple[TDEModel, dict[str, Any]]:
+    def fit(self, key: str, obs_dim: int, act_dim: int, train: Callable[[], tuple[TDEModel, dict[str, Any]]],
+            wait: bool = True) -> tuple[TDEModel, dict[str, Any]] | None:
         """The fit of ``key``: loaded if stored (after waiting for a process that trains it now),
-        else ``train()``-ed and stored. The report says which (``report["store"]``)."""
+        else ``train()``-ed and stored; the report says which (``report["store"]``). With
+        ``wait=False``, ``None`` where another process trains it now."""
         found = self.get(key, obs_dim, act_dim)
         if found is None:
-            with self.claim(key):
+            with self.claim(key, wait) as held:
+                if not held:
+                    return None
                 found = self.get(key, obs_dim, act_dim)
                 if found is None:
                     model, report = train()
