@@ -131,3 +131,16 @@ def test_a_sweep_gives_its_runs_one_store_and_keeps_one_the_user_set(tmp_path, m
     assert {local.run_environ(r)[STORE_ENV] for r in runs} == {str(tmp_path / "out" / "tde_fits")}
     monkeypatch.setenv(STORE_ENV, "")
     assert local.run_environ(runs[0])[STORE_ENV] == ""
+
+
+def test_the_code_a_fit_runs_is_tde_and_the_layers_below_it():
+    import tomllib
+    from pathlib import Path
+
+    from nsrl.tde.store import FIT_CODE
+
+    layers = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    contract = layers["tool"]["importlinter"]["contracts"][0]["layers"]
+    below = [m.strip().removeprefix("nsrl.") for layer in contract[contract.index("nsrl.tde"):]
+             for m in layer.split("|")]
+    assert sorted(FIT_CODE) == sorted(below)

@@ -5,10 +5,11 @@ on the run's cell: the tasks are pinned while it collects, so the hidden process
 ``uncertainty`` never act. The runs of one seed in the six cells of Fig. 4 therefore fit the same
 TDE six times. A :class:`FitStore` keeps each fit under a key made of **everything the fit is
 computed from**: the collected transitions and tasks themselves (bytes), the fit's settings, its
-seed, the state of both random generators when training starts, the nsrl source code, the torch
-version and the numerics (threads, matmul precision, CPU model). Equal keys mean the same inputs to
-the same deterministic computation, so a fit loaded from the store is the fit the run would have
-trained, bit for bit (``tests/test_tde_store.py`` checks whole runs against runs without a store).
+seed, the state of both random generators when training starts, the source of the nsrl code a fit
+runs (:data:`FIT_CODE`), the torch version and the numerics (threads, matmul precision, CPU
+model). Equal keys mean the same inputs to the same deterministic computation, so a fit loaded
+from the store is the fit the run would have trained, bit for bit (``tests/test_tde_store.py``
+checks whole runs against runs without a store).
 No assumption about which env settings matter is made: a setting that changed the collected data
 changes the key.
 
@@ -52,14 +53,22 @@ STORE_ENV = "NSRL_TDE_FITS"
 MODEL_FILE, REPORT_FILE = "tde.pt", "report.json"
 
 
+#: The parts of nsrl a fit runs: ``nsrl.tde`` and the layers below it, which are all it may import
+#: (the layers contract in ``pyproject.toml``, checked by import-linter; ``tests/test_tde_store.py``
+#: checks that this list is those layers).
+FIT_CODE = ("tde", "rollout", "envs", "optim", "nn", "hardware", "progress", "errors")
+
+
 @functools.cache
 def source_digest() -> str:
-    """sha256 of every ``.py`` file of the installed nsrl package (paths and bytes): any change of
-    the code gives fits new keys."""
+    """sha256 of the ``.py`` files of :data:`FIT_CODE` (paths and bytes): a change of the code a fit
+    runs gives fits new keys; a change elsewhere (agents, experiments, the CLI) does not."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+        rel = path.relative_to(root)
+        if rel.parts[0].removesuffix(".py") in FIT_CODE:
+            h.update(str(rel).encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
 
 
