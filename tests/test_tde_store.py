@@ -66,7 +66,14 @@ def test_a_fit_key_changes_with_every_input_of_the_fit():
               fit_key(data, cfg, 0, np.random.default_rng(1))]
     torch.manual_seed(1)
     others.append(fit_key(data, cfg, 0, rng()))  # another torch RNG state
-    assert len({key, *others}) == 6
+    torch.manual_seed(0)
+    before = torch.get_float32_matmul_precision()
+    try:
+        torch.set_float32_matmul_precision("medium")  # other numerics
+        others.append(fit_key(data, cfg, 0, rng()))
+    finally:
+        torch.set_float32_matmul_precision(before)
+    assert len({key, *others}) == 7
 
 
 def test_two_processes_wanting_one_fit_train_it_once(tmp_path):

@@ -75,7 +75,9 @@ def source_digest() -> str:
 def numerics_key() -> dict[str, Any]:
     """What of the process's numerics a fit's bits depend on."""
     return {"torch": torch.__version__, "threads": torch.get_num_threads(), "cpu": cpu_model(),
-            "matmul_precision": torch.get_float32_matmul_precision(), "python": sys.version.split()[0]}
+            "matmul_precision": torch.get_float32_matmul_precision(),
+            "mkldnn_fp32_precision": str(torch.backends.mkldnn.matmul.fp32_precision),
+            "deterministic": torch.are_deterministic_algorithms_enabled(), "python": sys.version.split()[0]}
 
 
 def fit_key(data: TaskData, config: dict[str, Any], seed: int, rng: np.random.Generator) -> str:
