@@ -46,9 +46,26 @@ def test_runs_in_other_cells_load_the_fit_and_train_what_a_fresh_fit_trains(tmp_
     same = lambda r: {k: v for k, v in r.items() if k not in ("store", "seconds")}  # noqa: E731
     assert same(second) == same(alone)
     a, b = torch.load(tmp_path / "high" / "tde.pt"), torch.load(tmp_path / "alone" / "tde.pt")
+    assert a["config"] == b["config"] and a["state_dict"].keys() == b["state_dict"].keys()
     assert all(torch.equal(a["state_dict"][k], b["state_dict"][k]) for k in b["state_dict"])
+    # the seconds a run reports are its own: a loaded fit's training seconds are the trainer's
+    assert set(second["seconds"]) == {"collect", "check"} and "autoencoder" in first["seconds"]
+    assert [s["seconds"] for s in second["store"]] == [s["seconds"] for s in first["store"]]
     assert table(tmp_path / "high") == table(tmp_path / "alone")
     assert table(tmp_path / "high") != table(tmp_path / "low")  # the cells differ after the fit
+
+
+def test_agents_share_a_fit_only_where_its_settings_agree(tmp_path, monkeypatch):
+    monkeypatch.setenv(STORE_ENV, str(tmp_path / "fits"))
+    args = [*PENDULUM, "--seed", 6, "--steps", 150, *TINY_TDE, *FAST]  # one fit: its store is one entry
+    reports = {}
+    for agent in ("tde-ogd", "te-ogd", "tde"):
+        nsrl("train", *args, "--agent", agent, "--out", tmp_path / agent)
+        reports[agent] = json.loads((tmp_path / agent / "tde_report.json").read_text())["store"]
+    assert reports["tde-ogd"]["hit"] is False
+    assert reports["te-ogd"]["hit"] is False  # no CycleGAN: another fit
+    assert reports["tde"] == {**reports["tde-ogd"], "hit": True}  # no OGD: the same fit, loaded
+    assert reports["te-ogd"]["key"] != reports["tde-ogd"]["key"]
 
 
 def test_a_fit_key_changes_with_every_input_of_the_fit():
@@ -127,6 +144,26 @@ def test_a_failed_fit_stores_nothing(tmp_path):
     with pytest.raises(RuntimeError):
         store.fit("f" * 64, 3, 1, fail)
     assert store.get("f" * 64, 3, 1) is None
+
+
+def test_an_unreadable_entry_is_fitted_again_and_an_unwritable_store_only_warns(tmp_path):
+    data, cfg = tiny_data(), TDEConfig(tasks=3)
+    trained = []
+
+    def train():
+        trained.append(1)
+        return new_model(data, cfg), {"seed": 0}
+
+    store = FitStore(tmp_path / "store")
+    store.fit("a" * 64, 3, 1, train)
+    (tmp_path / "store" / "aa" / ("a" * 64) / "report.json").write_text("")  # cut short by a crash
+    assert store.get("a" * 64, 3, 1) is None
+    _, report = store.fit("a" * 64, 3, 1, train)
+    assert len(trained) == 2 and report["store"]["hit"] is False and store.get("a" * 64, 3, 1) is not None
+    (tmp_path / "file").write_text("")
+    with pytest.warns(UserWarning, match="not stored"):
+        assert not FitStore(tmp_path / "file" / "store").put("b" * 64, new_model(data, cfg), {})
+    assert len(trained) == 2
 
 
 def test_a_sweep_gives_its_runs_one_store_and_keeps_one_the_user_set(tmp_path, monkeypatch):

@@ -124,9 +124,16 @@ def _one_fit(
         if store is None or cfg.restarts > 1:
             return _fit_on_data(data, cfg, seed, rng, bars, seconds, env, restart_models)
         fitted = data
-        return store.fit(fit_key(fitted, config_dict(cfg), seed, rng), fitted.obs_dim, fitted.act_dim,
-                         lambda: _fit_on_data(fitted, cfg, seed, rng, bars, seconds, env, restart_models),
-                         wait=wait)
+        got = store.fit(fit_key(fitted, config_dict(cfg), seed, rng), fitted.obs_dim, fitted.act_dim,
+                        lambda: _fit_on_data(fitted, cfg, seed, rng, bars, seconds, env, restart_models),
+                        wait=wait)
+    if got is None:
+        return None
+    # the fit's seconds (the trainer's) in its store record; the run's own are its collection's
+    # where it loaded the fit
+    model, report = got
+    stored = {**report["store"], "seconds": report["seconds"]}
+    return model, {**report, "seconds": seconds if stored["hit"] else report["seconds"], "store": stored}
 
 
 def refit_tde(
@@ -208,14 +215,15 @@ def _best_of_fits(
     scores = restart_scores(models, env, cfg, seed)  # every criterion, on one common check set
     check_s = time.perf_counter() - t0
     best = max(range(len(models)), key=lambda k: scores[k][cfg.select])
-    seconds = {phase: sum(r["seconds"].get(phase, 0.0) for r in reports) for phase in reports[0]["seconds"]}
+    phases = dict.fromkeys(phase for r in reports for phase in r["seconds"])  # a loaded fit's: collect only
+    seconds = {phase: sum(r["seconds"].get(phase, 0.0) for r in reports) for phase in phases}
     seconds["check"] = seconds.get("check", 0.0) + check_s
     report = {**reports[best], "config": config_dict(cfg), "fit": best,
               "fits": [{"seed": fit_seed(seed, k), **scores[k]} for k in range(cfg.fits)],
               "env_steps": sum(r["env_steps"] for r in reports) + check_steps(cfg),
               "seconds": seconds}
-    if store is not None:
-        report["store"] = [r.get("store") for r in reports]
+    if any("store" in r for r in reports):
+        report["store"] = [r["store"] for r in reports]
     if fit_models is not None:
         fit_models.extend(models)
     return models[best], report
@@ -251,6 +259,8 @@ def _autoencoder(
     with bars.task(name, cfg.ae_steps, lines=10) as bar:
         train_autoencoder(model, buffer, cfg, rng, LossLog(losses, "ae", cfg.log_every), bar.advance)
     model.eval()
+    for p in model.parameters():  # each its own tensor, no gradient: as a model loaded from a file
+        p.data, p.grad = p.data.clone(), None
     model.v_noise_std = within_task_std(model, x_NMT)
     return time.perf_counter() - t0
 

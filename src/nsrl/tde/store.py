@@ -32,6 +32,7 @@ import os
 import shutil
 import sys
 import tempfile
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -39,6 +40,7 @@ from typing import IO, Any
 import numpy as np
 import torch
 
+from nsrl.errors import UsageError
 from nsrl.hardware import cpu_model
 from nsrl.tde.data import TaskData
 from nsrl.tde.networks import TDEModel
@@ -74,7 +76,9 @@ def source_digest() -> str:
 
 def numerics_key() -> dict[str, Any]:
     """What of the process's numerics a fit's bits depend on."""
-    return {"torch": torch.__version__, "threads": torch.get_num_threads(), "cpu": cpu_model(),
+    return {"torch": torch.__version__, "numpy": np.__version__, "threads": torch.get_num_threads(),
+            "cpu": cpu_model(), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "dtype": str(torch.get_default_dtype()),
             "matmul_precision": torch.get_float32_matmul_precision(),
             "mkldnn_fp32_precision": str(torch.backends.mkldnn.matmul.fp32_precision),
             "deterministic": torch.are_deterministic_algorithms_enabled(), "python": sys.version.split()[0]}
@@ -93,6 +97,22 @@ def fit_key(data: TaskData, config: dict[str, Any], seed: int, rng: np.random.Ge
             "env_steps": int(data.env_steps), "code": source_digest(), **numerics_key()}
     h.update(json.dumps(meta, sort_keys=True, default=str).encode())
     return h.hexdigest()
+
+
+source_digest()  # now, as the code was imported: an edit made while a run goes on is not this run's code
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # not on every platform
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 class FitStore:
@@ -115,27 +135,44 @@ class FitStore:
         return (self._entry(key) / REPORT_FILE).is_file()
 
     def get(self, key: str, obs_dim: int, act_dim: int) -> tuple[TDEModel, dict[str, Any]] | None:
-        """The stored fit of ``key`` (model, report), or ``None``."""
+        """The stored fit of ``key`` (model, report), or ``None`` (also for an entry that cannot be
+        read, e.g. one a crash of the machine cut short)."""
         entry = self._entry(key)
         if not self.has(key):
             return None
-        report = json.loads((entry / REPORT_FILE).read_text())
-        return TDEModel.load(entry / MODEL_FILE, obs_dim, act_dim), report
-
-    def put(self, key: str, model: TDEModel, report: dict[str, Any]) -> None:
-        """Store a finished fit (written aside, then renamed into place: an entry is whole or absent)."""
-        entry = self._entry(key)
-        entry.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{key[:8]}-", dir=entry.parent))
         try:
-            model.save(tmp / MODEL_FILE)
-            (tmp / REPORT_FILE).write_text(json.dumps(report, default=str))  # the report file last
+            report = json.loads((entry / REPORT_FILE).read_text())
+            return TDEModel.load(entry / MODEL_FILE, obs_dim, act_dim), report
+        except (OSError, ValueError, UsageError):
+            return None
+
+    def put(self, key: str, model: TDEModel, report: dict[str, Any]) -> bool:
+        """Store a finished fit: written aside, synced, then renamed into place, so an entry is whole
+        or absent. A store that cannot be written (full, read-only) costs a warning, not the run:
+        returns whether the fit was stored."""
+        entry = self._entry(key)
+        tmp = None
+        try:
+            entry.parent.mkdir(parents=True, exist_ok=True)
+            if entry.exists():  # unreadable (get() said so): replaced by this fit
+                shutil.rmtree(entry)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{key[:8]}-", dir=entry.parent))
+            tmp.chmod(0o755)  # readable by whoever shares the store, like the files in it
+            model.save(tmp / MODEL_FILE)  # synced
+            with open(tmp / REPORT_FILE, "w") as f:  # the report file last: has() looks for it
+                f.write(json.dumps(report))
+                f.flush()
+                os.fsync(f.fileno())
+            _fsync_dir(tmp)
             os.replace(tmp, entry)
-        except OSError:
-            if not (entry / REPORT_FILE).is_file():
-                raise
+            _fsync_dir(entry.parent)
+            return True
+        except OSError as e:
+            warnings.warn(f"TDE fit not stored in {self.root} ({e}); the run goes on", stacklevel=2)
+            return False
         finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
 
     @contextlib.contextmanager
     def claim(self, key: str, wait: bool = True) -> Iterator[bool]:
@@ -172,6 +209,7 @@ class FitStore:
                 found = self.get(key, obs_dim, act_dim)
                 if found is None:
                     model, report = train()
+                    report = json.loads(json.dumps(report, default=str))  # as a loaded report reads
                     self.put(key, model, report)
                     return model, {**report, "store": {"key": key, "hit": False}}
         model, report = found
