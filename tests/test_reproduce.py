@@ -348,3 +348,18 @@ def test_agents_trains_only_their_runs_now_seed_by_seed_and_the_rest_later(tmp_p
     assert main(["reproduce", "fig8", "--budget", "smoke", "--out", str(out), "--agents", "sac,bogus"]) == 2
     err = capsys.readouterr().err.strip()
     assert "--agents sac,bogus: bogus not among these figures' agents" in err and len(err.splitlines()) == 1
+
+
+def test_the_full_campaigns_paper_tde_sweep_is_fig4s_runs_but_the_paper_tde():
+    from nsrl.experiments.config import read_settings
+    from nsrl.experiments.sweep import expand
+
+    root = Path(__file__).resolve().parents[1]
+    paper = expand(root / "results" / "paper" / "full" / "paper_tde.sweep.toml", Path("/nonexistent"))
+    fig4 = {r.name: r for r in expand(root / "configs" / "paper" / "full" / "fig4_nav2d.toml", Path("/x"))}
+    assert sorted(r.config.train.seed for r in paper) == list(range(100, 110))
+    for run in paper:
+        ours = read_settings(fig4[run.name].config)  # nsrl's TDE, same agent, cell and seed
+        theirs = read_settings(run.config)
+        assert theirs["tde"].pop("paper") is True and ours["tde"].pop("paper") is False
+        assert theirs == ours
