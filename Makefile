@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-all smoke bench bench-setup lint docs clean
+.PHONY: install demo test smoke bench bench-setup lint docs clean
 
 install: $(STAMP)
 
