@@ -20,8 +20,9 @@ $(STAMP): pyproject.toml requirements.lock
 demo: $(STAMP)
 	$(BIN)/python -m nsrl.demo
 
+# Two processes (pytest-xdist), one test file to each at a time: the 2-core machine it is sized for.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 smoke: $(STAMP)
 	rm -rf runs/smoke
