@@ -55,6 +55,17 @@ def test_runs_in_other_cells_load_the_fit_and_train_what_a_fresh_fit_trains(tmp_
     assert table(tmp_path / "high") != table(tmp_path / "low")  # the cells differ after the fit
 
 
+@pytest.mark.parametrize("env_id", ["nsrl/Nav2D-v0", "nsrl/DroneWind-v0"])
+def test_a_fits_transitions_are_the_same_in_every_cell(env_id):
+    """Why one seed's runs in Fig. 4's six cells can share a fit: its tasks are pinned."""
+    from nsrl import make_env
+    from nsrl.tde.data import collect_task_data
+
+    data = [collect_task_data(make_env(env_id, dynamics=d, uncertainty=u), 3, 100, 7, switch_prob=0.1).tau_NMT
+            for d, u in (("low", "low"), ("high", "high"), ("low", "mid"))]
+    assert all(np.array_equal(data[0], d) for d in data[1:])
+
+
 def test_agents_share_a_fit_only_where_its_settings_agree(tmp_path, monkeypatch):
     monkeypatch.setenv(STORE_ENV, str(tmp_path / "fits"))
     args = [*PENDULUM, "--seed", 6, "--steps", 150, *TINY_TDE, *FAST]  # one fit: its store is one entry

@@ -25,7 +25,6 @@ process dies leaves no entry, and the lock goes with the process). Of a run's in
 from __future__ import annotations
 
 import contextlib
-import functools
 import hashlib
 import json
 import os
@@ -61,7 +60,6 @@ MODEL_FILE, REPORT_FILE = "tde.pt", "report.json"
 FIT_CODE = ("tde", "rollout", "envs", "optim", "nn", "hardware", "progress", "errors")
 
 
-@functools.cache
 def source_digest() -> str:
     """sha256 of the ``.py`` files of :data:`FIT_CODE` (paths and bytes): a change of the code a fit
     runs gives fits new keys; a change elsewhere (agents, experiments, the CLI) does not."""
@@ -72,6 +70,10 @@ def source_digest() -> str:
         if rel.parts[0].removesuffix(".py") in FIT_CODE:
             h.update(str(rel).encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
+
+
+#: Taken as the code is imported: an edit made while a run goes on is not that run's code.
+SOURCE_DIGEST = source_digest()
 
 
 def numerics_key() -> dict[str, Any]:
@@ -94,12 +96,11 @@ def fit_key(data: TaskData, config: dict[str, Any], seed: int, rng: np.random.Ge
     h.update(torch.random.get_rng_state().numpy().tobytes())
     meta = {"config": config, "seed": int(seed), "rng": rng.bit_generator.state,
             "hidden": list(data.hidden_names), "dims": [data.obs_dim, data.act_dim, bool(data.discrete)],
-            "env_steps": int(data.env_steps), "code": source_digest(), **numerics_key()}
+            "env_steps": int(data.env_steps), "code": SOURCE_DIGEST, **numerics_key()}
     h.update(json.dumps(meta, sort_keys=True, default=str).encode())
     return h.hexdigest()
 
 
-source_digest()  # now, as the code was imported: an edit made while a run goes on is not this run's code
 
 
 def _fsync_dir(path: Path) -> None:
