@@ -157,6 +157,15 @@ def test_reproduce_writes_figures_from_finished_runs_without_training_them_again
             " | [+42.9%, +55.0%]; [0.90, 1.10] | 1.00 [1.00, 1.00] | 2 of 2 |") in fig7
     assert ("| drone | high | high | +3.00 [3.00, 3.00] | [2.90, 3.10] | 1.00 [1.00, 1.00] | 2 of 2 | +285.7%"
             " | yes |") in fig7
+    # The lead table: every claim of the written figures, ours as on their pages; the others pending.
+    lead = (out / "claims.md").read_text()
+    assert ("| [fig7](fig7.md) | `tde-ogd` over `lilac` | +67.4% | +48.8% [+47.6%, +50.0%]"
+            " | 1.00 [1.00, 1.00] | 2 of 2 |") in lead
+    assert "- fig5: 6 of 18 runs finished" in lead and "- fig3:" in lead and "- fig8:" in lead
+    claims = list(csv.DictReader((out / "claims.csv").read_text().splitlines()))
+    assert [r["figure"] for r in claims] == ["fig4"] * len(FIGURES["fig4"].claims) + ["fig7"]
+    assert float(claims[-1]["pct_lo"]) == pytest.approx(47.6, abs=0.05) and claims[-1]["n"] == "2"
+    assert all(f"| [fig4](fig4.md) | {c.text} |" in lead for c in FIGURES["fig4"].claims)
     rows = list(csv.DictReader((out / "fig4.csv").read_text().splitlines()))
     assert len(rows) == 2 * 3 * 4 and {r["n"] for r in rows} == {"2"}
     assert {r["agent"] for r in rows} == {"tde-ogd", "lilac", "sac", "oracle"}

@@ -13,7 +13,10 @@ stopped. Then each figure is written from its finished runs:
 - ``DIR/figN.csv``: the numbers behind the picture;
 - ``DIR/figN.md``: the paper's claims beside ours with 95% stratified-bootstrap intervals over
   seeds, the scores of every group, the check that the ``oracle`` beats ``sac`` (that the hidden
-  parameter matters at this budget), and how the numbers were made.
+  parameter matters at this budget), and how the numbers were made;
+- ``DIR/claims.md`` and ``DIR/claims.csv``: the lead table, every claim of every figure whose runs
+  have all ended (paper, ours with its paired interval, P(improvement), verdict), rewritten
+  whenever a figure is; the figures still waiting are listed with how many of their runs ended.
 
 A run's score is ``nsrl aggregate``'s: its mean train-episode return over the last third of its
 steps (its eval return beside it). The paper states its claims as percentages: a gain of B over A
@@ -45,7 +48,7 @@ from nsrl.experiments.reproduce.plan import (
     plan,
     sweep_file,
 )
-from nsrl.experiments.reproduce.report import RunScore, claim_value, pick, verdict, write_figure
+from nsrl.experiments.reproduce.report import RunScore, claim_value, pick, verdict, write_claims, write_figure
 from nsrl.experiments.sweep import SweepRun, check_backend, check_unchanged, execute, record, status
 
 __all__ = ["BUDGETS", "CONFIG_DIR", "FIGURES", "Claim", "Contrast", "Figure", "RunScore", "claim_value",
@@ -90,10 +93,22 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
     written: dict[str, dict[str, str]] = {}
     ended: set[Path] = {r.out for r in unique.values() if status(r) == "done"}
 
+    every_figure = plan(list(FIGURES), budget, out, config_dir)  # the lead table lists them all
+
+    lead: dict[str, str] = {}
+
+    def write_lead() -> None:
+        try:
+            lead.update(write_claims(out, budget, every_figure))
+        except Exception as e:  # a damaged run file: said, and the runs go on
+            echo(f"reproduce: could not write claims.md: {type(e).__name__}: {e}")
+
     def write_ready(run: SweepRun | None = None) -> None:
-        """Each figure as soon as all its runs have ended (a long ``all`` shows figures early)."""
+        """Each figure as soon as all its runs have ended (a long ``all`` shows figures early), and
+        the lead table of the claims whenever a figure was written."""
         if run is not None:
             ended.add(run.out)
+        before = len(written)
         for fig, panels in layout.items():
             if fig not in written and all(r.out in ended for rs in panels.values() for r in rs):
                 try:
@@ -104,8 +119,11 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
                     echo(f"reproduce: could not write {fig}: {written[fig]['error']}")
                     continue
                 echo(f"reproduce: wrote {written[fig]['md']}")
+        if len(written) > before:
+            write_lead()
 
     write_ready()
     ran = execute(list(unique.values()), backend, workers, address, echo, live, after=write_ready, pack=pack)
+    write_lead()
     broken = sum("error" in w for w in written.values())
-    return {"figures": written, "failed": ran["failed"] + broken, "runs": ran["runs"]}
+    return {"figures": written, "claims": lead, "failed": ran["failed"] + broken, "runs": ran["runs"]}

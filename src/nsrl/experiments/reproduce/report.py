@@ -18,7 +18,7 @@ from nsrl.experiments.aggregate import finished, read_rows, run_score, summary
 from nsrl.experiments.figures import binned_curve, draw_band, pyplot
 from nsrl.experiments.provenance import git_sha, portable_path
 from nsrl.experiments.provenance import read as read_provenance
-from nsrl.experiments.reproduce.claims import UNCERTAINTY_ORDER, Claim, Figure, gain, sel
+from nsrl.experiments.reproduce.claims import FIGURES, UNCERTAINTY_ORDER, Claim, Figure, gain, sel
 from nsrl.experiments.reproduce.plan import CONFIG_DIR, sweep_file
 from nsrl.experiments.sweep import (
     SweepRun,
@@ -170,6 +170,97 @@ def verdict(claim: Claim, value: dict[str, Any]) -> str:
     side = "larger" if lo > claim.paper else "smaller"
     opposite = (claim.paper > 0 and hi < 0) or (claim.paper < 0 and lo > 0)
     return f"{side} than the paper's" + (", and of the opposite sign" if opposite else "")
+
+
+def claim_rows(fig: Figure, scores: list[RunScore]) -> list[dict[str, Any]]:
+    """Each of the figure's claims as a flat row: the paired values the verdict uses (``pct``,
+    ``diff``, their intervals; ``positive`` of ``n`` paired seeds in the claim's direction), the
+    unpaired intervals, rliable's probability of improvement and the verdict. The figure's page and
+    the lead table of all figures (:func:`claims_markdown`) are both written from these rows."""
+    rows = []
+    nan2 = [math.nan, math.nan]
+    for claim in fig.claims:
+        v = claim_value(claim, scores)
+        row: dict[str, Any] = {"figure": fig.name, "claim": claim.text, "paper": claim.paper_text,
+                               "verdict": verdict(claim, v), "missing": "missing" in v}
+        if row["missing"]:
+            row.update(pct=math.nan, pct_ci=nan2, diff=math.nan, diff_ci=nan2, unpaired_pct_ci=nan2,
+                       unpaired_diff_ci=nan2, poi=math.nan, poi_ci=nan2, positive=0, n=0)
+        else:
+            p = v["paired"]
+            row.update(pct=p["pct"], pct_ci=p["pct_ci"], diff=p["diff"], diff_ci=p["diff_ci"],
+                       unpaired_pct_ci=v["pct_ci"], unpaired_diff_ci=v["diff_ci"], poi=v["poi"],
+                       poi_ci=v["poi_ci"], positive=p["positive"], n=p["n"])
+        rows.append(row)
+    return rows
+
+
+#: ``claims.csv``'s columns: a row of :func:`claim_rows`, its intervals as two columns each.
+CLAIM_COLUMNS = ["figure", "claim", "paper", "pct", "pct_lo", "pct_hi", "diff", "diff_lo", "diff_hi",
+                 "unpaired_pct_lo", "unpaired_pct_hi", "unpaired_diff_lo", "unpaired_diff_hi", "poi",
+                 "poi_lo", "poi_hi", "positive", "n", "verdict"]
+
+
+def claim_csv_row(row: dict[str, Any]) -> list[Any]:
+    flat = dict(row)
+    for key in ("pct", "diff", "unpaired_pct", "unpaired_diff", "poi"):
+        flat[f"{key}_lo"], flat[f"{key}_hi"] = row[f"{key}_ci"]
+    return [flat[c] for c in CLAIM_COLUMNS]
+
+
+def claims_markdown(budget: str, figures: list[tuple[str, list[dict[str, Any]] | None, str]]) -> str:
+    """The lead table: every claim of the paper with its number, ours (paired), P(improvement) and the
+    verdict. ``figures``: ``(name, rows or None, status)`` in the paper's order; a figure whose runs
+    have not all ended has no rows and says how far it is."""
+    lines = [f"# The paper's claims at the `{budget}` budget", "",
+             "Written by `nsrl reproduce` from the figures' finished runs, each time a figure is written"
+             " (each figure's page, `figN.md`, has the unpaired intervals, the bounds check and the"
+             " scores of every group). Ours: the percentage where the base's interval excludes 0,"
+             " otherwise the absolute difference, with its **paired** 95% bootstrap interval over seeds"
+             " (each seed's runs resampled together), which the verdict uses. P(improvement): rliable's"
+             " probability of improvement in the claim's direction, with its 95% interval. \"seeds\":"
+             " the paired seeds whose own difference has the claim's direction.", "",
+             "| figure | claim | paper | ours [paired 95% CI] | P(improvement) [95% CI] | seeds | verdict |",
+             "|---|---|---|---|---|---|---|"]
+    waiting = []
+    for name, rows, status_text in figures:
+        if rows is None:
+            waiting.append(f"- {name}: {status_text}")
+            continue
+        for row in rows:
+            if row["missing"]:
+                lines.append(f"| [{name}]({name}.md) | {row['claim']} | {row['paper']} | - | - | 0"
+                             f" | {row['verdict']} |")
+                continue
+            ours = (f"{fmt(row['pct'], True)} {fmt_ci(row['pct_ci'], True)}" if not math.isnan(row["pct"])
+                    else f"{row['diff']:+.2f} {fmt_ci(row['diff_ci'])} (absolute)")
+            lines.append(f"| [{name}]({name}.md) | {row['claim']} | {row['paper']} | {ours}"
+                         f" | {row['poi']:.2f} {fmt_ci(row['poi_ci'])} | {row['positive']} of {row['n']}"
+                         f" | {row['verdict']} |")
+    if waiting:
+        lines += ["", "Not in the table yet (a figure's claims come in when all its runs have ended):", "",
+                  *waiting]
+    return "\n".join(lines) + "\n"
+
+
+def write_claims(out: Path, budget: str, figures: dict[str, dict[str, list[SweepRun]]]) -> dict[str, str]:
+    """``out/claims.md`` and ``out/claims.csv`` over ``figures`` (``{figure: {panel: runs}}``, in the
+    paper's order): the claims of each figure whose runs have all ended."""
+    listed: list[tuple[str, list[dict[str, Any]] | None, str]] = []
+    csv_rows = []
+    for name, panels in figures.items():
+        scores = score_runs(panels)
+        done = sum(s.done for s in scores)
+        if done < len(scores):
+            listed.append((name, None, f"{done} of {len(scores)} runs finished"))
+            continue
+        rows = claim_rows(FIGURES[name], scores)
+        listed.append((name, rows, "written"))
+        csv_rows += [claim_csv_row(r) for r in rows]
+    md, csv_path = out / "claims.md", out / "claims.csv"
+    md.write_text(claims_markdown(budget, listed))
+    write_csv(csv_path, CLAIM_COLUMNS, csv_rows)
+    return {"md": str(md), "csv": str(csv_path)}
 
 
 def group_table(scores: list[RunScore]) -> list[dict[str, Any]]:
@@ -431,18 +522,15 @@ def figure_markdown(fig: Figure, budget: str, scores: list[RunScore], table: lis
                   "| claim | paper | ours [paired 95% CI] | absolute difference [paired 95% CI]"
                   " | unpaired 95% CI (%; absolute) | P(improvement) [95% CI] | seeds > 0 | verdict |",
                   "|---|---|---|---|---|---|---|---|"]
-        for claim in fig.claims:
-            v = claim_value(claim, scores)
-            if "missing" in v:
-                lines.append(f"| {claim.text} | {claim.paper_text} | - | - | - | - | 0"
-                             f" | {verdict(claim, v)} |")
+        for row in claim_rows(fig, scores):
+            if row["missing"]:
+                lines.append(f"| {row['claim']} | {row['paper']} | - | - | - | - | 0 | {row['verdict']} |")
                 continue
-            p = v["paired"]
-            lines.append(f"| {claim.text} | {claim.paper_text} | {fmt(p['pct'], True)}"
-                         f" {fmt_ci(p['pct_ci'], True)} | {p['diff']:+.2f} {fmt_ci(p['diff_ci'])}"
-                         f" | {fmt_ci(v['pct_ci'], True)}; {fmt_ci(v['diff_ci'])}"
-                         f" | {v['poi']:.2f} {fmt_ci(v['poi_ci'])} | {p['positive']} of {p['n']}"
-                         f" | {verdict(claim, v)} |")
+            lines.append(f"| {row['claim']} | {row['paper']} | {fmt(row['pct'], True)}"
+                         f" {fmt_ci(row['pct_ci'], True)} | {row['diff']:+.2f} {fmt_ci(row['diff_ci'])}"
+                         f" | {fmt_ci(row['unpaired_pct_ci'], True)}; {fmt_ci(row['unpaired_diff_ci'])}"
+                         f" | {row['poi']:.2f} {fmt_ci(row['poi_ci'])} | {row['positive']} of {row['n']}"
+                         f" | {row['verdict']} |")
         lines.append("")
     checks = bound_checks(scores)
     if checks:
