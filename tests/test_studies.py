@@ -76,6 +76,9 @@ def test_studies_refuse_bad_input_in_one_line(tmp_path):
         ("studies/fit_restarts.py", ["--fit-seeds", 1, "--restarts", 2, "--fits", 2, "--out",
                                      tmp_path / "fr"], "give --restarts R or --fits F"),
         ("studies/inference_vs_return.py", [tmp_path / "none", "--out", tmp_path / "ivr"], "no such folder"),
+        ("studies/score_noise.py", [tmp_path / "none"], "no such folder"),
+        ("studies/score_noise.py", [tmp_path, "--paired", "sac"], "--paired takes A:B"),
+        ("studies/score_noise.py", [tmp_path], "holds no runs"),
         ("studies/inference_vs_return.py", [tmp_path, "--out", tmp_path / "ivr"], "holds no runs"),
         ("studies/inference_vs_return.py", [tmp_path, "--episodes", 1, "--out", tmp_path / "ivr"],
          "--episodes must be at least 2"),
@@ -181,3 +184,33 @@ def test_inference_vs_return_probes_each_run_once(tmp_path):
 def main_refuses_other_agents(root, out) -> bool:
     p = study_in_process("studies/inference_vs_return.py", root, "--out", out)  # tde-ogd by default
     return p.returncode == 2 and "no finished run of tde-ogd" in p.stderr
+
+
+def test_score_noise_separates_episode_luck_from_the_seeds_spread(tmp_path):
+    import csv
+
+    from test_reproduce import fake_finished_runs
+
+    from nsrl.experiments.reproduce import plan
+
+    runs = [r for r in plan(["fig4"], "smoke", tmp_path)["fig4"]["nav2d"]
+            if r.config.agent in ("sac", "oracle")]
+    fake_finished_runs(runs, lambda r: 0.0)
+    for r in runs:  # in the last third four episodes, +-1 about a level: SE = std([-1, 1, -1, 1]) / 2
+        seed, steps = r.config.train.seed, r.config.train.steps
+        level = 1.0 + seed + (2.0 + 0.5 * seed if r.config.agent == "oracle" else 0.0)
+        with open(r.out / "metrics.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["step", "episode", "return", "length", "phase", "wall_time"])
+            w.writerow([steps // 3, 0, -50.0, 1, "train", 0.0])  # outside the window
+            for k, d in enumerate((-1.0, 1.0, -1.0, 1.0)):
+                w.writerow([steps - 3 + k, k + 1, level + d, 1, "train", 0.0])
+    out = script("studies/score_noise.py", tmp_path / "runs", "--paired", "sac:oracle").stdout
+    se = np.std([-1, 1, -1, 1], ddof=1) / 2
+    # sac: scores 1 and 2 over seeds 0, 1 (SD 0.71); the oracle 3 and 4.5 (SD 1.06).
+    assert f"| nsrl/Nav2D-v0 | high | high | sac | 2 | 4 | {se:.2f} | 0.71 |" in out
+    assert f"| nsrl/Nav2D-v0 | high | high | oracle | 2 | 4 | {se:.2f} | 1.06 |" in out
+    pooled = np.sqrt((0.5 + 1.125) / 2)  # 6 cells of each: the two variances pooled
+    assert f"| nsrl/Nav2D-v0 | 12 | 24 | 12 | {pooled:.2f} | {se:.2f} |" in out
+    # oracle - sac per seed: 2.0 and 2.5 in every cell; independent episode luck would give sqrt(2) SE.
+    assert f"| nsrl/Nav2D-v0 | low | mid | 2 | +2.25 | 0.35 | {np.sqrt(2) * se:.2f} |" in out
