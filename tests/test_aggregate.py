@@ -136,3 +136,35 @@ def test_bookkeeping_keys_do_not_split_and_a_failed_pairing_says_what_splits(tmp
     fake_run(split / "oracle-s0", "oracle", 0, [-9, 2.0, 2.0], steps=600)
     with pytest.raises(UsageError, match=r"their runs differ in train.steps: 300 against 600"):
         aggregate(split, paired=("sac", "oracle"))
+
+
+def test_pairs_by_a_config_key_across_several_folders(tmp_path):
+    """``--paired KEY=A:B``: the runs whose KEY is B over those whose KEY is A, agent by agent and
+    cell by cell, here with the two sides in two folders (the paper's TDE beside nsrl's)."""
+    for seed, (ours, papers) in enumerate([(3.0, 1.0), (4.0, 3.5), (2.0, 2.5)]):
+        fake_run(tmp_path / "grid" / f"tde-ogd-s{seed}", "tde-ogd", seed, [-9, ours, ours])
+        fake_run(tmp_path / "grid" / f"sac-s{seed}", "sac", seed, [-9, 0.0, 0.0])
+        paper = tmp_path / "paper" / f"tde-ogd-s{seed}"
+        fake_run(paper, "tde-ogd", seed, [-9, papers, papers])
+        path = paper / "config.toml"
+        path.write_text(path.read_text().replace("paper = false", "paper = true"))
+    assert "paper = false" in (tmp_path / "grid" / "tde-ogd-s0" / "config.toml").read_text()
+    res = aggregate([tmp_path / "paper", tmp_path / "grid", tmp_path / "grid"],
+                    paired=("tde.paper", "false", "true"))
+    assert res["keys"] == ["agent", "tde.paper"] and sum(g["runs"] for g in res["groups"]) == 9  # once each
+    (pair,) = res["paired"]  # sac has no tde.paper: not a side
+    assert pair["key"] == "tde.paper" and pair["agent"] == "tde-ogd" and pair["seeds"] == [0, 1, 2]
+    assert pair["train"]["diffs"] == pytest.approx([-2.0, -0.5, 0.5])
+    # Paired with sac (which has no tde.paper), each of tde-ogd's two groups is a row of its own.
+    rows = aggregate([tmp_path / "paper", tmp_path / "grid"], paired=("sac", "tde-ogd"))["paired"]
+    by_paper = {r["tde.paper"]: r["train"]["diffs"] for r in rows}
+    assert by_paper == {False: pytest.approx([3.0, 4.0, 2.0]), True: pytest.approx([1.0, 3.5, 2.5])}
+    p = nsrl("aggregate", tmp_path / "paper", tmp_path / "grid", "--paired", "tde.paper=false:true",
+             "--paired", "sac:tde-ogd", "--csv", tmp_path / "tidy.csv")
+    assert "tde.paper=true - tde.paper=false (agent=tde-ogd; seeds [0, 1, 2]):" in p.stdout
+    assert "  train: -0.67 ± " in p.stdout and "tde-ogd - sac (" in p.stdout
+    for args, msg in [(["--paired", "tde.paper=false:maybe"], "no runs of tde.paper = maybe here"),
+                      (["--paired", "env.dynamics=low:high"], "env.dynamics does not take two values"),
+                      (["--paired", "=false:true"], "bad --paired")]:
+        p = nsrl("aggregate", tmp_path / "paper", tmp_path / "grid", *args, check=False)
+        assert p.returncode == 2 and msg in p.stderr and len(p.stderr.splitlines()) == 1, p.stderr

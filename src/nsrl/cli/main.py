@@ -92,13 +92,15 @@ def build_parser() -> argparse.ArgumentParser:
                          " (agents that pack: see nsrl train --seeds; default 1, docs/runs.md)")
 
     ag = sub.add_parser("aggregate", help="scores per group of runs with 95%% intervals; a tidy CSV")
-    ag.add_argument("dir", type=Path,
-                    help="a folder holding run folders (at any depth; links to folders are followed)")
+    ag.add_argument("dir", type=Path, nargs="+",
+                    help="folders holding run folders (at any depth; links to folders are followed)")
     ag.add_argument("--window", metavar="LO:HI", help="score steps in (LO, HI] (default: the last third)")
     ag.add_argument("--json", action="store_true", help="print JSON instead of a table")
     ag.add_argument("--paired", metavar="A:B", action="append",
-                    help="per-seed differences of agent B over agent A (repeat it for more pairs)")
-    ag.add_argument("--csv", type=Path, help="the tidy CSV (default: DIR/aggregate.csv)")
+                    help="per-seed differences of agent B over agent A; KEY=A:B: of the runs whose"
+                         " KEY is B over those whose KEY is A, e.g. tde.paper=false:true (repeat it"
+                         " for more pairs)")
+    ag.add_argument("--csv", type=Path, help="the tidy CSV (default: the first DIR's aggregate.csv)")
 
     rp = sub.add_parser("reproduce", help="the paper's figures 3, 4, 5, 7, 8: runs, PNG, CSV and claims")
     rp.add_argument("figures", nargs="+", metavar="FIGURE", help="fig3, fig4, fig5, fig7, fig8 or all")
@@ -256,14 +258,16 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 def cmd_aggregate(a: argparse.Namespace) -> int:
     from nsrl.experiments.aggregate import aggregate, format_table, parse_window, write_tidy_csv
 
-    paired = []
+    paired: list[tuple[str, ...]] = []
     for text in a.paired or []:
-        left, sep, right = text.partition(":")
-        if not sep or not left or not right:
-            raise UsageError(f"bad --paired {text!r}: expected A:B, two agent names")
-        paired.append((left, right))
+        key, eq, pair = text.partition("=") if "=" in text.partition(":")[0] else ("agent", "", text)
+        left, sep, right = pair.partition(":")
+        if not sep or not left or not right or (eq and not key):
+            raise UsageError(f"bad --paired {text!r}: expected A:B, two agent names, or KEY=A:B, two"
+                             " values of a config key")
+        paired.append((key, left, right))
     result = aggregate(a.dir, parse_window(a.window), paired or None)
-    csv_path = write_tidy_csv(result, a.csv or a.dir / "aggregate.csv")
+    csv_path = write_tidy_csv(result, a.csv or a.dir[0] / "aggregate.csv")
     result.pop("_runs")
     if a.json:
         print(json.dumps(result, indent=2))

@@ -1,7 +1,7 @@
-"""``nsrl aggregate DIR``: scores of many runs per group, with interval estimates.
+"""``nsrl aggregate DIR [DIR ...]``: scores of many runs per group, with interval estimates.
 
 A group is the runs whose configs agree on everything but the seed: the config keys that differ
-between the runs found under ``DIR`` (``train.seed`` aside) name the groups, as a sweep's grid
+between the runs found under the folders (``train.seed`` aside) name the groups, as a sweep's grid
 would. Each run's score is its mean train-episode return over the last third of its steps (or over
 ``window``), its eval return beside it (a run that has not reached its step target is counted in
 ``runs`` but not scored). Per group: the number of seeds scored, the mean, the interquartile
@@ -10,7 +10,10 @@ over the seeds (:mod:`nsrl.experiments.stats`: rliable's method; with one task p
 stratified bootstrap is the plain percentile bootstrap over runs). ``paired=(A, B)`` (or a list of
 pairs): per-seed differences of agent B over agent A in every group of the other keys, mean ±
 standard error, the percentage gain of the means, a bootstrap interval of the mean difference,
-and the probability of improvement of B over A.
+and the probability of improvement of B over A. A pair ``(KEY, A, B)`` compares the runs whose
+``KEY`` is ``A`` with those whose ``KEY`` is ``B`` in the same way (say ``("tde.paper", "false",
+"true")``: the paper's TDE against nsrl's, agent by agent); values are written as in a config file
+(``false``, ``0.5``, ``high``).
 """
 
 from __future__ import annotations
@@ -121,11 +124,20 @@ def parse_window(text: str | None) -> tuple[int, int] | None:
     return window
 
 
-def aggregate(root: Path, window: tuple[int, int] | None = None,
-              paired: tuple[str, str] | list[tuple[str, str]] | None = None) -> dict[str, Any]:
-    """The summary of every run under ``root`` (see the module docstring), as a JSON-able dict.
-    ``paired``: one ``(A, B)`` or a list of them; ``"paired"`` then holds every pair's entries."""
-    runs = find_runs(root)
+Pair = tuple[str, str] | tuple[str, str, str]  # (A, B): agents; (KEY, A, B): values of KEY
+
+
+def aggregate(root: Path | list[Path], window: tuple[int, int] | None = None,
+              paired: Pair | list[Pair] | None = None) -> dict[str, Any]:
+    """The summary of every run under ``root`` (a folder or several; see the module docstring), as
+    a JSON-able dict. ``paired``: one pair or a list of them; ``"paired"`` then holds every pair's
+    entries."""
+    roots = [root] if isinstance(root, Path) else list(root)
+    runs, seen = [], set()
+    for r in (run for folder in roots for run in find_runs(folder)):
+        if os.path.realpath(r) not in seen:  # a run under two of the folders counts once
+            seen.add(os.path.realpath(r))
+            runs.append(r)
     configs = {r: agent_config(tomllib.loads((r / "config.toml").read_text())) for r in runs}
     every_key = sorted({k for c in configs.values() for k in c})
     # A key names groups where runs that have it disagree on it (a key only some runs have, e.g.
@@ -154,10 +166,12 @@ def aggregate(root: Path, window: tuple[int, int] | None = None,
             **summary([i["train"] for i in items]),
             "eval": summary([i["eval"] for i in items]),
         })
-    result: dict[str, Any] = {"root": str(root), "keys": keys, "window": list(window) if window else None,
+    result: dict[str, Any] = {"root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
+                              "keys": keys, "window": list(window) if window else None,
                               "groups": out_groups}
     if paired is not None:
         pairs = [paired] if isinstance(paired, tuple) else paired
+        pairs = [p if len(p) == 3 else ("agent", *p) for p in pairs]
         result["paired"] = [entry for pair in pairs for entry in paired_differences(per_run, keys, pair)]
     result["_runs"] = per_run  # for the tidy CSV; not printed
     return result
@@ -167,52 +181,89 @@ def _jsonable(v: Any) -> Any:
     return list(v) if isinstance(v, tuple) else v
 
 
-def paired_differences(per_run: list[dict[str, Any]], keys: list[str], pair: tuple[str, str]) -> list[dict]:
-    a_name, b_name = pair
-    if "agent" not in keys:
-        raise UsageError("--paired A:B compares agents, and all runs here have the same agent")
-    agents = {i["values"]["agent"] for i in per_run}
-    for name in pair:
-        if name not in agents:
-            raise UsageError(f"--paired: no runs of agent {name!r} here; agents: {', '.join(sorted(agents))}")
-    # Keys of one agent's own sections (missing in the other's runs) do not separate the pairs.
-    def has(agent: str, k: str) -> bool:
-        return all(i["values"][k] is not None for i in per_run if i["values"]["agent"] == agent)
+def shown(v: Any) -> str:
+    """A config value as a config file writes it (``false``, ``0.5``, ``high``): how pairs name them."""
+    import json
 
-    others = [k for k in keys if k != "agent" and has(a_name, k) and has(b_name, k)]
-    cells: dict[tuple, dict[str, dict[Any, dict[str, Any]]]] = {}
-    for i in per_run:
+    return v if isinstance(v, str) else json.dumps(_jsonable(v))
+
+
+def paired_differences(per_run: list[dict[str, Any]], keys: list[str], pair: tuple[str, str, str]
+                       ) -> list[dict]:
+    """``pair = (KEY, A, B)``: per seed, the run whose ``KEY`` is ``B`` minus the one whose ``KEY``
+    is ``A``, in every cell of the other keys both sides have."""
+    key, a_name, b_name = pair
+    if key not in keys:
+        if key == "agent":
+            raise UsageError("--paired A:B compares agents, and all runs here have the same agent")
+        raise UsageError(f"--paired {key}=A:B: {key} does not take two values in these runs; those that"
+                         f" do: {', '.join(keys) or 'none'}")
+    values = {shown(i["values"][key]) for i in per_run if i["values"][key] is not None}
+    for name in (a_name, b_name):
+        if name not in values:
+            label = f"agent {name!r}" if key == "agent" else f"{key} = {name}"
+            raise UsageError(f"--paired: no runs of {label} here; {'agents' if key == 'agent' else key}:"
+                             f" {', '.join(sorted(values))}")
+    side = {i["run"]: shown(i["values"][key]) for i in per_run if i["values"][key] is not None}
+    sides = [i for i in per_run if side.get(i["run"]) in (a_name, b_name)]
+
+    # Keys of one side's own sections (missing in the other's runs) do not separate the pairs.
+    def has(name: str, k: str) -> bool:
+        return all(i["values"][k] is not None for i in sides if side[i["run"]] == name)
+
+    others = [k for k in keys if k != key and has(a_name, k) and has(b_name, k)]
+    # Within a cell, a side's own keys (say tde-ogd's tde.paper against sac) split it further: each
+    # of its groups is paired with each of the other side's.
+    cells: dict[tuple, dict[tuple, dict[Any, dict[str, Any]]]] = {}
+    for i in sides:
         cell = cells.setdefault(tuple(repr(i["values"][k]) for k in others), {})
-        cell.setdefault(i["values"]["agent"], {})[i["seed"]] = i
+        own = tuple((k, repr(i["values"][k])) for k in keys
+                    if k != key and k not in others and i["values"][k] is not None)
+        cell.setdefault((side[i["run"]], own), {})[i["seed"]] = i
     out = []
     for cell in cells.values():
-        a, b = cell.get(a_name, {}), cell.get(b_name, {})
-        seeds = sorted(s for s in set(a) & set(b)
-                       if not (math.isnan(a[s]["train"]) or math.isnan(b[s]["train"])))
-        if not seeds:
-            continue
-        row: dict[str, Any] = {k: _jsonable(a[seeds[0]]["values"][k]) for k in others}
-        row.update(a=a_name, b=b_name, n=len(seeds), seeds=seeds)
-        for metric in ("train", "eval"):
-            d = np.array([b[s][metric] - a[s][metric] for s in seeds])
-            base = float(np.mean([a[s][metric] for s in seeds]))
-            se = float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.nan
-            row[metric] = {"diff_mean": float(d.mean()), "diff_se": se, "ci95": stats.interval(d, "mean"),
-                           "gain_pct": float(100 * d.mean() / abs(base)) if base else math.nan,
-                           "prob_improvement": stats.probability_of_improvement(
-                               [b[s][metric] for s in seeds], [a[s][metric] for s in seeds]),
-                           "diffs": d.tolist()}  # per seed, in the order of "seeds"
-        out.append(row)
+        for (name_a, own_a), a in cell.items():
+            for (name_b, own_b), b in cell.items():
+                if (name_a, name_b) == (a_name, b_name):
+                    out += _paired_row(a, b, others, own_a + own_b, pair)
     if not out:
-        raise UsageError(f"--paired {a_name}:{b_name}: no seed has a finished run of both agents"
-                         + _what_splits(per_run, others, a_name, b_name))
+        both = "agents" if key == "agent" else "sides"
+        named = f"{a_name}:{b_name}" if key == "agent" else f"{key}={a_name}:{b_name}"
+        raise UsageError(f"--paired {named}: no seed has a finished run of both {both}"
+                         + _what_splits(sides, others, side, a_name, b_name))
     return out
 
 
-def _what_splits(per_run: list[dict[str, Any]], keys: list[str], a_name: str, b_name: str) -> str:
-    """The settings on which every run of agent A differs from every run of agent B, said."""
-    def values(agent: str, k: str) -> set[str]:
-        return {repr(_jsonable(i["values"][k])) for i in per_run if i["values"]["agent"] == agent}
+def _paired_row(a: dict[Any, dict[str, Any]], b: dict[Any, dict[str, Any]], others: list[str],
+                own: tuple, pair: tuple[str, str, str]) -> list[dict[str, Any]]:
+    """The per-seed differences of ``b``'s runs over ``a``'s (each ``{seed: run}``) as one row
+    (none without a seed where both have finished). ``own``: the sides' own keys, shown in it."""
+    key, a_name, b_name = pair
+    seeds = sorted(s for s in set(a) & set(b) if not (math.isnan(a[s]["train"]) or math.isnan(b[s]["train"])))
+    if not seeds:
+        return []
+    first = {**a[seeds[0]]["values"], **{k: v for k, v in b[seeds[0]]["values"].items() if v is not None}}
+    row: dict[str, Any] = {k: _jsonable(first[k]) for k in [*others, *dict(own)]}
+    row.update(a=a_name, b=b_name, n=len(seeds), seeds=seeds)
+    if key != "agent":
+        row["key"] = key
+    for metric in ("train", "eval"):
+        d = np.array([b[s][metric] - a[s][metric] for s in seeds])
+        base = float(np.mean([a[s][metric] for s in seeds]))
+        se = float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.nan
+        row[metric] = {"diff_mean": float(d.mean()), "diff_se": se, "ci95": stats.interval(d, "mean"),
+                       "gain_pct": float(100 * d.mean() / abs(base)) if base else math.nan,
+                       "prob_improvement": stats.probability_of_improvement(
+                           [b[s][metric] for s in seeds], [a[s][metric] for s in seeds]),
+                       "diffs": d.tolist()}  # per seed, in the order of "seeds"
+    return [row]
+
+
+def _what_splits(per_run: list[dict[str, Any]], keys: list[str], side: dict[str, str], a_name: str,
+                 b_name: str) -> str:
+    """The settings on which every run of side A differs from every run of side B, said."""
+    def values(name: str, k: str) -> set[str]:
+        return {repr(_jsonable(i["values"][k])) for i in per_run if side[i["run"]] == name}
 
     split = [k for k in keys if not values(a_name, k) & values(b_name, k)]
     if not split:
@@ -254,7 +305,9 @@ def format_table(result: dict[str, Any]) -> str:
     for row in result.get("paired", []):
         lines.append("")
         where = ", ".join(f"{k}={row[k]}" for k in keys if k in row)
-        lines.append(f"{row['b']} - {row['a']} ({where or 'all runs'}; seeds {row['seeds']}):")
+        named = ((row["b"], row["a"]) if "key" not in row
+                 else (f"{row['key']}={row['b']}", f"{row['key']}={row['a']}"))
+        lines.append(f"{named[0]} - {named[1]} ({where or 'all runs'}; seeds {row['seeds']}):")
         for m in ("train", "eval"):
             r = row[m]
             lines.append(f"  {m}: {r['diff_mean']:+.2f} ± {r['diff_se']:.2f}, 95% CI {ci(r['ci95'])},"
