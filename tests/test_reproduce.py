@@ -176,6 +176,27 @@ def test_reproduce_writes_figures_from_finished_runs_without_training_them_again
     assert sum((r.out / "metrics.csv").is_file() for r in shared) == 6
 
 
+def test_the_lead_table_says_an_unmeasured_claim_and_an_absolute_difference_where_the_base_holds_0():
+    from nsrl.experiments.reproduce.claims import Figure
+    from nsrl.experiments.reproduce.report import claim_rows, claims_markdown
+
+    fig = Figure("figx", "a test figure", "bars", ("p",),
+                 (gain("`b` over `a`", 10.0, "b", "a", [{"panel": "p"}]),
+                  gain("`c` over `a`", 10.0, "c", "a", [{"panel": "p"}])))
+    scores = [score("a", v, s) for s, v in enumerate([-1.0, 1.0, -0.5, 0.5])]  # its interval holds 0
+    scores += [score("b", v + 2.0, s) for s, v in enumerate([-1.0, 1.0, -0.5, 0.5])]
+    rows = claim_rows(fig, scores)
+    assert rows[0]["n"] == 4 and rows[0]["diff"] == pytest.approx(2.0) and math.isnan(rows[0]["pct"])
+    assert rows[1]["missing"] and rows[1]["verdict"].startswith("not measured: no finished runs of")
+    md = claims_markdown("smoke", [("figx", rows, "written"), ("figy", None, "3 of 9 runs finished")])
+    # P(b > a) over all 16 (b, a) pairs of runs: b = 1, 3, 1.5, 2.5 and a = -1, 1, -0.5, 0.5 (one tie).
+    assert ("| [figx](figx.md) | `b` over `a` | +10% | +2.00 [2.00, 2.00] (absolute) | 0.97 [0.88, 1.00]"
+            " | 4 of 4 | no percentage: the base's interval holds 0; the absolute difference is above 0"
+            " |") in md
+    assert "| [figx](figx.md) | `c` over `a` | +10% | - | - | 0 | not measured: no finished runs of" in md
+    assert md.rstrip().endswith("- figy: 3 of 9 runs finished")
+
+
 def test_pick_ignores_unscored_runs():
     s = [score("a", 1.0, 0), score("a", 5.0, 1)]
     s[1].scored = False
@@ -292,11 +313,28 @@ def test_figures_are_written_as_their_runs_end_and_a_failed_run_is_listed(tmp_pa
     assert not any(written for in_fig7, written in seen if in_fig7)
     md = (out / "fig8.md").read_text()
     assert "Not finished, so not scored: agent-lilac_dynamics-low_uncertainty-low_seed-1." in md
+    lead = (out / "claims.md").read_text()  # rewritten as runs ended: fig7's claim is in, fig8 waits
+    assert "| [fig7](fig7.md) | `tde-ogd` over `lilac` |" in lead and "- fig8: 47 of 48 runs finished" in lead
     assert "sweep: drone/agent-lilac_dynamics-low_uncertainty-low_seed-1 failed twice: boom" in lines
     assert all(" 0 left" not in ln or " 0 running" in ln or "1 running" in ln for ln in lines)
     # The folder now holds the smoke budget: another budget there is refused before anything runs.
     with pytest.raises(UsageError, match="holds the 'smoke' budget's figures"):
         reproduce(["fig7"], "small", out)
+
+
+def test_a_configs_folder_with_some_figures_lists_only_those_in_the_lead_table(tmp_path):
+    import shutil
+
+    configs = tmp_path / "paper"
+    (configs / "smoke").mkdir(parents=True)
+    shutil.copy(CONFIG_DIR / "smoke" / "fig7_drone.toml", configs / "smoke")
+    out = tmp_path / "rep"
+    fake_finished_runs([r for rs in plan(["fig7"], "smoke", out, configs)["fig7"].values() for r in rs],
+                       lambda r: 1.0 + r.config.train.seed)
+    result = reproduce(["fig7"], "smoke", out, workers=1, config_dir=configs, echo=lambda *a: None)
+    assert result["failed"] == 0
+    lead = (out / "claims.md").read_text()
+    assert "| [fig7](fig7.md) |" in lead and "fig4" not in lead and "fig3" not in lead
 
 
 def test_a_sweep_file_that_grids_over_another_key_is_refused(tmp_path):

@@ -17,17 +17,49 @@ TREE=../campaign
 LOGS=runs/campaign
 PY=${PY:-.venv/bin/nsrl}
 
+# A run has ended when the last record of its provenance is an "end" (a run resumed towards a
+# higher step target has an older "end" before its "resume").
+ended() { tail -n 1 "$1/provenance.jsonl" 2>/dev/null | grep -q '"event": "end"'; }
+
+# The lane's process group, if it is a reproduce command still running (a stale file says nothing).
+running() {
+  local f="$LOGS/lane-$1.pgid" pg
+  [ -s "$f" ] || return 1
+  pg=$(cat "$f")
+  kill -0 -- "-$pg" 2>/dev/null && tr '\0' ' ' < "/proc/$pg/cmdline" 2>/dev/null | grep -q ' reproduce ' \
+    && echo "$pg"
+}
+
+# The panels (run folders) a figure trains: two lanes must not share one.
+panels() {
+  case "$1" in fig3) echo "nav2d minitaur" ;; fig4 | fig5) echo nav2d ;; fig7 | fig8) echo drone ;;
+    *) echo "campaign.sh: unknown figure $1 (fig3, fig4, fig5, fig7, fig8)" >&2; return 1 ;;
+  esac
+}
+
 case "${1:-}" in
 start)
   agents=${2:-sac,oracle}
   lanes=("${3:-fig4}" "${4:-fig8}")
+  a_panels=$(for f in ${lanes[0]//,/ }; do panels "$f"; done) || exit 2
+  b_panels=$(for f in ${lanes[1]//,/ }; do panels "$f"; done) || exit 2
+  for p in $a_panels; do
+    if [[ " $(echo $b_panels) " == *" $p "* ]]; then
+      echo "campaign.sh: both lanes would train the $p panel's runs; give each lane other panels" >&2
+      exit 2
+    fi
+  done
   for lane in a b; do
-    if [ -s "$LOGS/lane-$lane.pgid" ] && kill -0 -- "-$(cat "$LOGS/lane-$lane.pgid")" 2>/dev/null; then
-      echo "campaign.sh: lane $lane is running (process group $(cat "$LOGS/lane-$lane.pgid")); stop first" >&2
+    if pg=$(running "$lane"); then
+      echo "campaign.sh: lane $lane is running (process group $pg); stop it first" >&2
       exit 2
     fi
   done
   [ -d "$TREE" ] || git worktree add --detach "$TREE" main
+  if [ -n "$(git -C "$TREE" status --porcelain)" ]; then
+    echo "campaign.sh: $TREE has uncommitted changes; the runs would not be of a commit" >&2
+    exit 2
+  fi
   git -C "$TREE" checkout -q --detach main
   mkdir -p "$LOGS"
   flag=()
@@ -45,12 +77,14 @@ status)
   for lane in a b; do
     [ -f "$LOGS/lane-$lane.log" ] && echo "lane $lane: $(tail -n 1 "$LOGS/lane-$lane.log")"
   done
-  echo "finished runs: $(grep -l '"end"' "$OUT"/runs/*/agent-*/provenance.jsonl 2>/dev/null | wc -l)"
+  n=0
+  for d in "$OUT"/runs/*/agent-*; do ended "$d" && n=$((n + 1)); done
+  echo "finished runs: $n"
   ;;
 stage)
   n=0
   for d in "$OUT"/runs/*/agent-*; do
-    if grep -q '"end"' "$d/provenance.jsonl" 2>/dev/null && [ -n "$(git status --porcelain -- "$d")" ]; then
+    if ended "$d" && [ -n "$(git status --porcelain -- "$d")" ]; then
       git add -- "$d"
       n=$((n + 1))
     fi
@@ -59,7 +93,8 @@ stage)
   ;;
 stop)
   for lane in a b; do
-    [ -s "$LOGS/lane-$lane.pgid" ] && kill -TERM -- "-$(cat "$LOGS/lane-$lane.pgid")" 2>/dev/null || true
+    if pg=$(running "$lane"); then kill -TERM -- "-$pg"; fi
+    rm -f "$LOGS/lane-$lane.pgid"
   done
   echo "campaign.sh: stopped"
   ;;

@@ -15,8 +15,8 @@ stopped. Then each figure is written from its finished runs:
   seeds, the scores of every group, the check that the ``oracle`` beats ``sac`` (that the hidden
   parameter matters at this budget), and how the numbers were made;
 - ``DIR/claims.md`` and ``DIR/claims.csv``: the lead table, every claim of every figure whose runs
-  have all ended (paper, ours with its paired interval, P(improvement), verdict), rewritten
-  whenever a figure is; the figures still waiting are listed with how many of their runs ended.
+  have all ended (paper, ours with its paired interval, P(improvement), verdict), rewritten at the
+  start and whenever a run ends; the figures still waiting are listed with how many runs ended.
 
 A run's score is ``nsrl aggregate``'s: its mean train-episode return over the last third of its
 steps (its eval return beside it). The paper states its claims as percentages: a gain of B over A
@@ -66,6 +66,10 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
     figs = parse_figures(names)
     check_backend(backend, workers, address, pack)
     layout = plan(figs, budget, out, config_dir)
+    # The lead table lists every figure whose sweep files are there (a --configs folder may hold
+    # only some), checked before anything is written.
+    every_figure = plan([f for f in FIGURES if all(sweep_file(config_dir, budget, f, p).is_file()
+                                                   for p in FIGURES[f].panels)], budget, out, config_dir)
     check_budget(out, budget, config_dir)
     unique: dict[Path, SweepRun] = {}
     for panels in layout.values():
@@ -93,8 +97,6 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
     written: dict[str, dict[str, str]] = {}
     ended: set[Path] = {r.out for r in unique.values() if status(r) == "done"}
 
-    every_figure = plan(list(FIGURES), budget, out, config_dir)  # the lead table lists them all
-
     lead: dict[str, str] = {}
 
     def write_lead() -> None:
@@ -104,11 +106,10 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
             echo(f"reproduce: could not write claims.md: {type(e).__name__}: {e}")
 
     def write_ready(run: SweepRun | None = None) -> None:
-        """Each figure as soon as all its runs have ended (a long ``all`` shows figures early), and
-        the lead table of the claims whenever a figure was written."""
+        """Each figure as soon as all its runs have ended (a long ``all`` shows figures early), then
+        the lead table of the claims (its waiting figures' counts change with every run)."""
         if run is not None:
             ended.add(run.out)
-        before = len(written)
         for fig, panels in layout.items():
             if fig not in written and all(r.out in ended for rs in panels.values() for r in rs):
                 try:
@@ -119,11 +120,9 @@ def reproduce(names: list[str], budget: str, out: Path, backend: str = "local", 
                     echo(f"reproduce: could not write {fig}: {written[fig]['error']}")
                     continue
                 echo(f"reproduce: wrote {written[fig]['md']}")
-        if len(written) > before:
-            write_lead()
+        write_lead()
 
     write_ready()
     ran = execute(list(unique.values()), backend, workers, address, echo, live, after=write_ready, pack=pack)
-    write_lead()
     broken = sum("error" in w for w in written.values())
     return {"figures": written, "claims": lead, "failed": ran["failed"] + broken, "runs": ran["runs"]}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import platform
 import warnings
 from dataclasses import dataclass, field
@@ -182,6 +183,7 @@ def claim_rows(fig: Figure, scores: list[RunScore]) -> list[dict[str, Any]]:
     for claim in fig.claims:
         v = claim_value(claim, scores)
         row: dict[str, Any] = {"figure": fig.name, "claim": claim.text, "paper": claim.paper_text,
+                               "paper_value": math.nan if claim.paper is None else claim.paper,
                                "verdict": verdict(claim, v), "missing": "missing" in v}
         if row["missing"]:
             row.update(pct=math.nan, pct_ci=nan2, diff=math.nan, diff_ci=nan2, unpaired_pct_ci=nan2,
@@ -196,9 +198,9 @@ def claim_rows(fig: Figure, scores: list[RunScore]) -> list[dict[str, Any]]:
 
 
 #: ``claims.csv``'s columns: a row of :func:`claim_rows`, its intervals as two columns each.
-CLAIM_COLUMNS = ["figure", "claim", "paper", "pct", "pct_lo", "pct_hi", "diff", "diff_lo", "diff_hi",
-                 "unpaired_pct_lo", "unpaired_pct_hi", "unpaired_diff_lo", "unpaired_diff_hi", "poi",
-                 "poi_lo", "poi_hi", "positive", "n", "verdict"]
+CLAIM_COLUMNS = ["figure", "claim", "paper", "paper_value", "pct", "pct_lo", "pct_hi", "diff", "diff_lo",
+                 "diff_hi", "unpaired_pct_lo", "unpaired_pct_hi", "unpaired_diff_lo", "unpaired_diff_hi",
+                 "poi", "poi_lo", "poi_hi", "positive", "n", "verdict"]
 
 
 def claim_csv_row(row: dict[str, Any]) -> list[Any]:
@@ -213,11 +215,13 @@ def claims_markdown(budget: str, figures: list[tuple[str, list[dict[str, Any]] |
     verdict. ``figures``: ``(name, rows or None, status)`` in the paper's order; a figure whose runs
     have not all ended has no rows and says how far it is."""
     lines = [f"# The paper's claims at the `{budget}` budget", "",
-             "Written by `nsrl reproduce` from the figures' finished runs, each time a figure is written"
+             "Written by `nsrl reproduce` from the figures' finished runs, when a sitting starts and"
+             " whenever a run ends"
              " (each figure's page, `figN.md`, has the unpaired intervals, the bounds check and the"
              " scores of every group). Ours: the percentage where the base's interval excludes 0,"
              " otherwise the absolute difference, with its **paired** 95% bootstrap interval over seeds"
-             " (each seed's runs resampled together), which the verdict uses. P(improvement): rliable's"
+             " (each seed's runs resampled together), which the verdict uses (below two paired seeds"
+             " the verdict uses the unpaired interval on the figure's page). P(improvement): rliable's"
              " probability of improvement in the claim's direction, with its 95% interval. \"seeds\":"
              " the paired seeds whose own difference has the claim's direction.", "",
              "| figure | claim | paper | ours [paired 95% CI] | P(improvement) [95% CI] | seeds | verdict |",
@@ -233,9 +237,10 @@ def claims_markdown(budget: str, figures: list[tuple[str, list[dict[str, Any]] |
                              f" | {row['verdict']} |")
                 continue
             ours = (f"{fmt(row['pct'], True)} {fmt_ci(row['pct_ci'], True)}" if not math.isnan(row["pct"])
+                    else "-" if math.isnan(row["diff"])
                     else f"{row['diff']:+.2f} {fmt_ci(row['diff_ci'])} (absolute)")
             lines.append(f"| [{name}]({name}.md) | {row['claim']} | {row['paper']} | {ours}"
-                         f" | {row['poi']:.2f} {fmt_ci(row['poi_ci'])} | {row['positive']} of {row['n']}"
+                         f" | {fmt(row['poi'])} {fmt_ci(row['poi_ci'])} | {row['positive']} of {row['n']}"
                          f" | {row['verdict']} |")
     if waiting:
         lines += ["", "Not in the table yet (a figure's claims come in when all its runs have ended):", "",
@@ -258,8 +263,12 @@ def write_claims(out: Path, budget: str, figures: dict[str, dict[str, list[Sweep
         listed.append((name, rows, "written"))
         csv_rows += [claim_csv_row(r) for r in rows]
     md, csv_path = out / "claims.md", out / "claims.csv"
-    md.write_text(claims_markdown(budget, listed))
-    write_csv(csv_path, CLAIM_COLUMNS, csv_rows)
+    # Written aside and renamed: two commands on one --out (two lanes of a campaign) both write them.
+    tmp_md, tmp_csv = (p.with_name(f".{p.name}.{os.getpid()}") for p in (md, csv_path))
+    tmp_md.write_text(claims_markdown(budget, listed))
+    write_csv(tmp_csv, CLAIM_COLUMNS, csv_rows)
+    os.replace(tmp_md, md)
+    os.replace(tmp_csv, csv_path)
     return {"md": str(md), "csv": str(csv_path)}
 
 
