@@ -8,7 +8,7 @@
 #
 # AGENTS is reproduce's --agents (default sac,oracle: the bounds; "all" for every agent). A lane is
 # the figures one command trains, one run at a time, comma-separated (default fig4 and fig8: one
-# command per core). The runs import nsrl from a clean worktree of main, ../campaign (moved to
+# command per core); LANE_B "none" gives lane a both cores (--workers 2). The runs import nsrl from a clean worktree of main, ../campaign (moved to
 # main's head at each start), so edits in this checkout never reach them.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
@@ -41,8 +41,11 @@ case "${1:-}" in
 start)
   agents=${2:-sac,oracle}
   lanes=("${3:-fig4}" "${4:-fig8}")
+  workers=1
+  if [ "${lanes[1]}" = none ]; then lanes=("${lanes[0]}"); workers=2; fi
   a_panels=$(for f in ${lanes[0]//,/ }; do panels "$f"; done) || exit 2
-  b_panels=$(for f in ${lanes[1]//,/ }; do panels "$f"; done) || exit 2
+  b=${lanes[1]:-}
+  b_panels=$(for f in ${b//,/ }; do panels "$f"; done) || exit 2
   for p in $a_panels; do
     if [[ " $(echo $b_panels) " == *" $p "* ]]; then
       echo "campaign.sh: both lanes would train the $p panel's runs; give each lane other panels" >&2
@@ -64,18 +67,22 @@ start)
   mkdir -p "$LOGS"
   flag=()
   [ "$agents" = all ] || flag=(--agents "$agents")
-  for i in 0 1; do
-    lane=$([ $i = 0 ] && echo a || echo b)
+  for i in "${!lanes[@]}"; do
+    lane=$([ "$i" = 0 ] && echo a || echo b)
     IFS=, read -r -a figs <<< "${lanes[$i]}"
     setsid nohup env OMP_NUM_THREADS=1 PYTHONPATH="$TREE/src" "$PY" reproduce "${figs[@]}" --budget full \
-      --out "$OUT" "${flag[@]}" --workers 1 >> "$LOGS/lane-$lane.log" 2>&1 < /dev/null &
+      --out "$OUT" "${flag[@]}" --workers "$workers" >> "$LOGS/lane-$lane.log" 2>&1 < /dev/null &
     echo $! > "$LOGS/lane-$lane.pgid"
-    echo "campaign.sh: lane $lane: ${figs[*]} (agents: $agents) at $(git -C "$TREE" rev-parse --short HEAD)"
+    echo "campaign.sh: lane $lane: ${figs[*]} (agents: $agents, $workers at a time) at" \
+      "$(git -C "$TREE" rev-parse --short HEAD)"
   done
   ;;
 status)
   for lane in a b; do
-    [ -f "$LOGS/lane-$lane.log" ] && echo "lane $lane: $(tail -n 1 "$LOGS/lane-$lane.log")"
+    if [ -f "$LOGS/lane-$lane.log" ]; then
+      state=$(running "$lane" > /dev/null && echo running || echo "not running")
+      echo "lane $lane ($state): $(tail -n 1 "$LOGS/lane-$lane.log")"
+    fi
   done
   n=0
   for d in "$OUT"/runs/*/agent-*; do ended "$d" && n=$((n + 1)); done
