@@ -8,13 +8,16 @@
 #
 # AGENTS is reproduce's --agents (default sac,oracle: the bounds; "all" for every agent). A lane is
 # the figures one command trains, one run at a time, comma-separated (default fig4 and fig8: one
-# command per core); LANE_B "none" gives lane a both cores (--workers 2). The runs import nsrl from a clean worktree of main, ../campaign (moved to
-# main's head at each start), so edits in this checkout never reach them.
+# command per core); LANE_B "none" gives lane a both cores (--workers 2). A lane FIGS@AGENTS trains
+# those agents only (say fig8@sac,oracle beside a lane of every agent's Nav2D runs). The runs import nsrl from a clean worktree of main, ../campaign (moved to
+# main's head at each start), so edits in this checkout never reach them. CAMPAIGN_LOGS and PY
+# override the log folder (runs/campaign) and the nsrl command (.venv/bin/nsrl), e.g. PY=echo to see
+# the commands a start would run.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 OUT=results/paper/full
 TREE=../campaign
-LOGS=runs/campaign
+LOGS=${CAMPAIGN_LOGS:-runs/campaign}
 PY=${PY:-.venv/bin/nsrl}
 
 # A run has ended when the last record of its provenance is an "end" (a run resumed towards a
@@ -43,8 +46,10 @@ start)
   lanes=("${3:-fig4}" "${4:-fig8}")
   workers=1
   if [ "${lanes[1]}" = none ]; then lanes=("${lanes[0]}"); workers=2; fi
-  a_panels=$(for f in ${lanes[0]//,/ }; do panels "$f"; done) || exit 2
+  a=${lanes[0]%%@*}
   b=${lanes[1]:-}
+  b=${b%%@*}
+  a_panels=$(for f in ${a//,/ }; do panels "$f"; done) || exit 2
   b_panels=$(for f in ${b//,/ }; do panels "$f"; done) || exit 2
   for p in $a_panels; do
     if [[ " $(echo $b_panels) " == *" $p "* ]]; then
@@ -65,15 +70,18 @@ start)
   fi
   git -C "$TREE" checkout -q --detach main
   mkdir -p "$LOGS"
-  flag=()
-  [ "$agents" = all ] || flag=(--agents "$agents")
   for i in "${!lanes[@]}"; do
     lane=$([ "$i" = 0 ] && echo a || echo b)
-    IFS=, read -r -a figs <<< "${lanes[$i]}"
+    spec=${lanes[$i]}
+    these=$agents
+    [[ "$spec" == *@* ]] && these=${spec#*@}
+    flag=()
+    [ "$these" = all ] || flag=(--agents "$these")
+    IFS=, read -r -a figs <<< "${spec%%@*}"
     setsid nohup env OMP_NUM_THREADS=1 PYTHONPATH="$TREE/src" "$PY" reproduce "${figs[@]}" --budget full \
       --out "$OUT" "${flag[@]}" --workers "$workers" >> "$LOGS/lane-$lane.log" 2>&1 < /dev/null &
     echo $! > "$LOGS/lane-$lane.pgid"
-    echo "campaign.sh: lane $lane: ${figs[*]} (agents: $agents, $workers at a time) at" \
+    echo "campaign.sh: lane $lane: ${figs[*]} (agents: $these, $workers at a time) at" \
       "$(git -C "$TREE" rev-parse --short HEAD)"
   done
   ;;
