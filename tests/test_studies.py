@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -77,6 +78,8 @@ def test_studies_refuse_bad_input_in_one_line(tmp_path):
                                      tmp_path / "fr"], "give --restarts R or --fits F"),
         ("studies/inference_vs_return.py", [tmp_path / "none", "--out", tmp_path / "ivr"], "no such folder"),
         ("studies/score_noise.py", [tmp_path / "none"], "no such folder"),
+        ("studies/current_drift.py", ["--steps", 10], "--steps must be at least 1000"),
+        ("studies/current_drift.py", ["--windows", "5,x"], "--windows takes step counts"),
         ("studies/score_noise.py", [tmp_path, "--paired", "sac"], "--paired takes A:B"),
         ("studies/score_noise.py", [tmp_path], "holds no runs"),
         ("studies/inference_vs_return.py", [tmp_path, "--out", tmp_path / "ivr"], "holds no runs"),
@@ -214,3 +217,16 @@ def test_score_noise_separates_episode_luck_from_the_seeds_spread(tmp_path):
     assert f"| nsrl/Nav2D-v0 | 12 | 24 | 12 | {pooled:.2f} | {se:.2f} |" in out
     # oracle - sac per seed: 2.0 and 2.5 in every cell; independent episode luck would give sqrt(2) SE.
     assert f"| nsrl/Nav2D-v0 | low | mid | 2 | +2.25 | 0.35 | {np.sqrt(2) * se:.2f} |" in out
+
+
+def test_current_drift_runs_the_envs_own_process_and_low_dynamics_holds_a_value_longer():
+    drift = load("studies/current_drift.py")
+    low, dt, top = drift.trajectory(drift.ENV, "low", "high", 20_000, seed=100)
+    high, _, _ = drift.trajectory(drift.ENV, "high", "high", 20_000, seed=100)
+    assert (dt, top) == (0.1, 1.0) and low.shape == (20_000, 2)
+    changes = [np.count_nonzero(np.any(np.diff(v, axis=0) != 0, axis=1)) for v in (low, high)]
+    assert 150 < changes[0] < 250 and 1800 < changes[1] < 2200  # change probabilities 0.01 and 0.1
+    again, _, _ = drift.trajectory(drift.ENV, "low", "high", 20_000, seed=100)
+    assert np.array_equal(low, again)  # the seed's own draws
+    # A value held for k steps carries the agent k |c| dt; the drift of a constant current is exact.
+    assert drift.drift(np.ones((100, 2)), 0.1, 10) == pytest.approx(np.sqrt(2.0))
