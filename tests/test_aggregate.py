@@ -8,7 +8,7 @@ import pytest
 from conftest import nsrl
 
 from nsrl.errors import UsageError
-from nsrl.experiments.aggregate import aggregate, parse_window
+from nsrl.experiments.aggregate import aggregate, format_table, parse_window
 from nsrl.experiments.config import RunConfig, dump_config
 from nsrl.experiments.stats import interval, iqm
 
@@ -52,6 +52,9 @@ def test_groups_scores_and_paired_differences(tmp_path):
     assert pair["train"]["gain_pct"] == pytest.approx(100 * (10 / 3 - 1) / 1)
     assert pair["train"]["diffs"] == pytest.approx([2.0, 1.0, 4.0]) and pair["seeds"] == [0, 1, 2]
     assert sac["scores"] == pytest.approx([1.0, 2.0, 0.0]) and sac["seeds"] == [0, 1, 2]
+    # sac's scores 1, 2, 0 give an interval from 0: the table gives no percentage of that base.
+    assert pair["train"]["base_ci95"][0] == pytest.approx(0.0)
+    assert "95% CI [1.00, 4.00], no percentage (sac's interval holds 0)" in format_table(res)
     both = aggregate(tmp_path, paired=[("sac", "oracle"), ("oracle", "sac")])["paired"]  # two pairs
     there = {(p["a"], p["b"]): p for p in both if p["env.uncertainty"] == "high"}
     assert there[("oracle", "sac")]["train"]["diffs"] == pytest.approx([-2.0, -1.0, -4.0])

@@ -251,8 +251,10 @@ def _paired_row(a: dict[Any, dict[str, Any]], b: dict[Any, dict[str, Any]], othe
         d = np.array([b[s][metric] - a[s][metric] for s in seeds])
         base = float(np.mean([a[s][metric] for s in seeds]))
         se = float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.nan
+        base_ci = stats.interval(np.array([a[s][metric] for s in seeds]), "mean")
         row[metric] = {"diff_mean": float(d.mean()), "diff_se": se, "ci95": stats.interval(d, "mean"),
                        "gain_pct": float(100 * d.mean() / abs(base)) if base else math.nan,
+                       "base_mean": base, "base_ci95": base_ci,
                        "prob_improvement": stats.probability_of_improvement(
                            [b[s][metric] for s in seeds], [a[s][metric] for s in seeds]),
                        "diffs": d.tolist()}  # per seed, in the order of "seeds"
@@ -310,6 +312,9 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(f"{named[0]} - {named[1]} ({where or 'all runs'}; seeds {row['seeds']}):")
         for m in ("train", "eval"):
             r = row[m]
-            lines.append(f"  {m}: {r['diff_mean']:+.2f} ± {r['diff_se']:.2f}, 95% CI {ci(r['ci95'])},"
-                         f" {r['gain_pct']:+.1f}%")
+            lo, hi = r["base_ci95"]
+            # A percentage of a base whose interval holds 0 (or that is 0) measures nothing.
+            pct = (f"{r['gain_pct']:+.1f}%" if r["base_mean"] and not lo <= 0 <= hi
+                   else f"no percentage ({row['a']}'s interval holds 0)")
+            lines.append(f"  {m}: {r['diff_mean']:+.2f} ± {r['diff_se']:.2f}, 95% CI {ci(r['ci95'])}, {pct}")
     return "\n".join(lines)
