@@ -160,12 +160,31 @@ def test_pairs_by_a_config_key_across_several_folders(tmp_path):
     assert pair["train"]["diffs"] == pytest.approx([-2.0, -0.5, 0.5])
     # Paired with sac (which has no tde.paper), each of tde-ogd's two groups is a row of its own.
     rows = aggregate([tmp_path / "paper", tmp_path / "grid"], paired=("sac", "tde-ogd"))["paired"]
-    by_paper = {r["tde.paper"]: r["train"]["diffs"] for r in rows}
+    by_paper = {r["tde.paper (tde-ogd)"]: r["train"]["diffs"] for r in rows}
     assert by_paper == {False: pytest.approx([3.0, 4.0, 2.0]), True: pytest.approx([1.0, 3.5, 2.5])}
+    assert rows[0]["runs"]["a"][0].endswith("sac-s0")  # the runs each difference comes from
     p = nsrl("aggregate", tmp_path / "paper", tmp_path / "grid", "--paired", "tde.paper=false:true",
              "--paired", "sac:tde-ogd", "--csv", tmp_path / "tidy.csv")
     assert "tde.paper=true - tde.paper=false (agent=tde-ogd; seeds [0, 1, 2]):" in p.stdout
     assert "  train: -0.67 ± " in p.stdout and "tde-ogd - sac (" in p.stdout
+    assert "-22.2%" in p.stdout  # of nsrl's mean 3, whose interval (over 3, 4, 2) excludes 0
+    # Paired by another key, the two TDEs' groups pair only with their own kind.
+    for seed in range(3):
+        fake_run(tmp_path / "low" / f"grid-s{seed}", "tde-ogd", seed, [-9, 10.0, 10.0], uncertainty="low")
+        fake_run(tmp_path / "low" / f"paper-s{seed}", "tde-ogd", seed, [-9, 20.0, 20.0], uncertainty="low")
+        path = tmp_path / "low" / f"paper-s{seed}" / "config.toml"
+        path.write_text(path.read_text().replace("paper = false", "paper = true"))
+    rows = aggregate([tmp_path / "paper", tmp_path / "grid", tmp_path / "low"],
+                     paired=("env.uncertainty", "low", "high"))["paired"]
+    drops = {r["tde.paper"]: r["train"]["diffs"] for r in rows}
+    assert len(rows) == 2 and drops == {False: pytest.approx([-7.0, -6.0, -8.0]),
+                                        True: pytest.approx([-19.0, -16.5, -17.5])}
+    # A copied run folder is the same run twice: said, not counted twice.
+    import shutil
+
+    shutil.copytree(tmp_path / "grid" / "sac-s0", tmp_path / "copy" / "sac-s0")
+    with pytest.raises(UsageError, match="are runs of the same settings and seed 0"):
+        aggregate([tmp_path / "grid", tmp_path / "copy"])
     for args, msg in [(["--paired", "tde.paper=false:maybe"], "no runs of tde.paper = maybe here"),
                       (["--paired", "env.dynamics=low:high"], "env.dynamics does not take two values"),
                       (["--paired", "=false:true"], "bad --paired")]:

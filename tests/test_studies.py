@@ -210,23 +210,39 @@ def test_score_noise_separates_episode_luck_from_the_seeds_spread(tmp_path):
                 w.writerow([steps - 3 + k, k + 1, level + d, 1, "train", 0.0])
     out = script("studies/score_noise.py", tmp_path / "runs", "--paired", "sac:oracle").stdout
     se = np.std([-1, 1, -1, 1], ddof=1) / 2
+    # Columns: agent, env.dynamics, env.uncertainty (the settings that differ), then the noise.
     # sac: scores 1 and 2 over seeds 0, 1 (SD 0.71); the oracle 3 and 4.5 (SD 1.06).
-    assert f"| nsrl/Nav2D-v0 | high | high | sac | 2 | 4 | {se:.2f} | 0.71 |" in out
-    assert f"| nsrl/Nav2D-v0 | high | high | oracle | 2 | 4 | {se:.2f} | 1.06 |" in out
+    assert f"| sac | high | high | 2 | 4 | {se:.2f} | 0.71 |" in out
+    assert f"| oracle | high | high | 2 | 4 | {se:.2f} | 1.06 |" in out
     pooled = np.sqrt((0.5 + 1.125) / 2)  # 6 cells of each: the two variances pooled
-    assert f"| nsrl/Nav2D-v0 | 12 | 24 | 12 | {pooled:.2f} | {se:.2f} |" in out
-    # oracle - sac per seed: 2.0 and 2.5 in every cell; independent episode luck would give sqrt(2) SE.
-    assert f"| nsrl/Nav2D-v0 | low | mid | 2 | +2.25 | 0.35 | {np.sqrt(2) * se:.2f} |" in out
+    assert f"| all runs | 12 | 24 | 12 | {pooled:.2f} | {se:.2f} |" in out
+    # oracle - sac per seed: 2.0 and 2.5 in every cell (SD 0.35); were the scores unrelated across
+    # seeds, sqrt(0.71^2 + 1.06^2); independent episode luck alone would give sqrt(2) SE.
+    unrelated = np.sqrt(0.5 + 1.125)
+    assert (f"| env.dynamics=low, env.uncertainty=mid | 2 | +2.25 | 0.35 | {unrelated:.2f}"
+            f" | {np.sqrt(2) * se:.2f} |") in out
 
 
-def test_current_drift_runs_the_envs_own_process_and_low_dynamics_holds_a_value_longer():
+def test_current_drift_drives_the_envs_own_process_as_a_run_lives_through_it():
     drift = load("studies/current_drift.py")
     low, dt, top = drift.trajectory(drift.ENV, "low", "high", 20_000, seed=100)
-    high, _, _ = drift.trajectory(drift.ENV, "high", "high", 20_000, seed=100)
+    high, _, _ = drift.trajectory(drift.ENV, "high", "high", 3000, seed=100)
     assert (dt, top) == (0.1, 1.0) and low.shape == (20_000, 2)
-    changes = [np.count_nonzero(np.any(np.diff(v, axis=0) != 0, axis=1)) for v in (low, high)]
-    assert 150 < changes[0] < 250 and 1800 < changes[1] < 2200  # change probabilities 0.01 and 0.1
-    again, _, _ = drift.trajectory(drift.ENV, "low", "high", 20_000, seed=100)
-    assert np.array_equal(low, again)  # the seed's own draws
+    changes = np.count_nonzero(np.any(np.diff(low, axis=0) != 0, axis=1))
+    assert 150 < changes < 250  # change probability 0.01 per step
+    # The env stepped as a run steps it (episodes end and reset, the process runs on) gives the same
+    # values: info["hidden"] after step t is the process's value t + 1.
+    from nsrl.envs import make_env
+
+    env = make_env(drift.ENV, dynamics="high", uncertainty="high")
+    env.reset(seed=100)
+    seen, resets = [], 0
+    for _ in range(2999):
+        _, _, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
+        seen.append(info["hidden"])
+        if terminated or truncated:
+            env.reset()
+            resets += 1
+    assert resets > 0 and np.array_equal(np.array(seen), high[1:].astype(np.float32))
     # A value held for k steps carries the agent k |c| dt; the drift of a constant current is exact.
     assert drift.drift(np.ones((100, 2)), 0.1, 10) == pytest.approx(np.sqrt(2.0))

@@ -10,27 +10,28 @@
 # the figures one command trains, one run at a time, comma-separated (default fig4 and fig8: one
 # command per core); LANE_B "none" gives lane a both cores (--workers 2). A lane FIGS@AGENTS trains
 # those agents only (say fig8@sac,oracle beside a lane of every agent's Nav2D runs). The runs import nsrl from a clean worktree of main, ../campaign (moved to
-# main's head at each start), so edits in this checkout never reach them. CAMPAIGN_LOGS and PY
-# override the log folder (runs/campaign) and the nsrl command (.venv/bin/nsrl), e.g. PY=echo to see
-# the commands a start would run.
+# main's head at each start), so edits in this checkout never reach them. DRY=1 start prints the
+# two commands and changes nothing (no checkout, no process, no log); PY overrides the nsrl command
+# (.venv/bin/nsrl).
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 OUT=results/paper/full
 TREE=../campaign
-LOGS=${CAMPAIGN_LOGS:-runs/campaign}
+LOGS=runs/campaign
+DRY=${DRY:-}
 PY=${PY:-.venv/bin/nsrl}
 
 # A run has ended when the last record of its provenance is an "end" (a run resumed towards a
 # higher step target has an older "end" before its "resume").
 ended() { tail -n 1 "$1/provenance.jsonl" 2>/dev/null | grep -q '"event": "end"'; }
 
-# The lane's process group, if it is a reproduce command still running (a stale file says nothing).
+# The lane's process group while any of its processes runs nsrl (the group outlives its leader
+# when pool workers are still training; a stale file, or a number reused, says nothing).
 running() {
   local f="$LOGS/lane-$1.pgid" pg
   [ -s "$f" ] || return 1
   pg=$(cat "$f")
-  kill -0 -- "-$pg" 2>/dev/null && tr '\0' ' ' < "/proc/$pg/cmdline" 2>/dev/null | grep -q ' reproduce ' \
-    && echo "$pg"
+  pgrep -g "$pg" -f nsrl > /dev/null && echo "$pg"
 }
 
 # The panels (run folders) a figure trains: two lanes must not share one.
@@ -49,14 +50,27 @@ start)
   a=${lanes[0]%%@*}
   b=${lanes[1]:-}
   b=${b%%@*}
-  a_panels=$(for f in ${a//,/ }; do panels "$f"; done) || exit 2
-  b_panels=$(for f in ${b//,/ }; do panels "$f"; done) || exit 2
+  a_panels=$(for f in ${a//,/ }; do panels "$f" || exit 1; done) || exit 2
+  b_panels=$(for f in ${b//,/ }; do panels "$f" || exit 1; done) || exit 2
   for p in $a_panels; do
     if [[ " $(echo $b_panels) " == *" $p "* ]]; then
       echo "campaign.sh: both lanes would train the $p panel's runs; give each lane other panels" >&2
       exit 2
     fi
   done
+  if [ -n "$DRY" ]; then
+    for i in "${!lanes[@]}"; do
+      spec=${lanes[$i]}
+      these=$agents
+      [[ "$spec" == *@* ]] && these=${spec#*@}
+      flag=""
+      [ "$these" = all ] || flag=" --agents $these"
+      figs=${spec%%@*}
+      echo "lane $([ "$i" = 0 ] && echo a || echo b): OMP_NUM_THREADS=1 PYTHONPATH=$TREE/src $PY reproduce" \
+        "${figs//,/ } --budget full --out $OUT$flag --workers $workers"
+    done
+    exit 0
+  fi
   for lane in a b; do
     if pg=$(running "$lane"); then
       echo "campaign.sh: lane $lane is running (process group $pg); stop it first" >&2

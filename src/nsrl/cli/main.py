@@ -261,7 +261,7 @@ def cmd_aggregate(a: argparse.Namespace) -> int:
     paired: list[tuple[str, ...]] = []
     for text in a.paired or []:
         key, eq, pair = text.partition("=") if "=" in text.partition(":")[0] else ("agent", "", text)
-        left, sep, right = pair.partition(":")
+        left, sep, right = pair.rpartition(":")  # a value may hold ':' (m=0.5:2.0); the last one splits
         if not sep or not left or not right or (eq and not key):
             raise UsageError(f"bad --paired {text!r}: expected A:B, two agent names, or KEY=A:B, two"
                              " values of a config key")

@@ -155,7 +155,12 @@ def aggregate(root: Path | list[Path], window: tuple[int, int] | None = None,
                         "train": train, "eval": ev, "rows": rows})
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for item in per_run:
-        groups.setdefault(tuple(repr(item["values"][k]) for k in keys), []).append(item)
+        group = groups.setdefault(tuple(repr(item["values"][k]) for k in keys), [])
+        twin = next((i for i in group if i["seed"] == item["seed"]), None)
+        if twin is not None:  # a copied run folder, or runs that differ only in bookkeeping
+            raise UsageError(f"{twin['run']} and {item['run']} are runs of the same settings and seed"
+                             f" {item['seed']}; aggregate folders that hold one of them")
+        group.append(item)
     out_groups = []
     for items in groups.values():
         values = {k: _jsonable(v) for k, v in items[0]["values"].items()}
@@ -163,6 +168,7 @@ def aggregate(root: Path | list[Path], window: tuple[int, int] | None = None,
         out_groups.append({
             **values, "n": len(scored), "runs": len(items), "seeds": [i["seed"] for i in scored],
             "scores": [i["train"] for i in scored],  # per seed, in the order of "seeds"
+            "run_dirs": [i["run"] for i in scored],  # the runs of those scores
             **summary([i["train"] for i in items]),
             "eval": summary([i["eval"] for i in items]),
         })
@@ -224,8 +230,12 @@ def paired_differences(per_run: list[dict[str, Any]], keys: list[str], pair: tup
     for cell in cells.values():
         for (name_a, own_a), a in cell.items():
             for (name_b, own_b), b in cell.items():
-                if (name_a, name_b) == (a_name, b_name):
-                    out += _paired_row(a, b, others, own_a + own_b, pair)
+                # Two groups pair where they agree on the own keys both have (tde.paper, say, when
+                # pairing by env.uncertainty); the others are shown per side.
+                da, db = dict(own_a), dict(own_b)
+                agree = all(da[k] == db[k] for k in da.keys() & db.keys())
+                if (name_a, name_b) == (a_name, b_name) and agree:
+                    out += _paired_row(a, b, others, (own_a, own_b), pair)
     if not out:
         both = "agents" if key == "agent" else "sides"
         named = f"{a_name}:{b_name}" if key == "agent" else f"{key}={a_name}:{b_name}"
@@ -235,16 +245,23 @@ def paired_differences(per_run: list[dict[str, Any]], keys: list[str], pair: tup
 
 
 def _paired_row(a: dict[Any, dict[str, Any]], b: dict[Any, dict[str, Any]], others: list[str],
-                own: tuple, pair: tuple[str, str, str]) -> list[dict[str, Any]]:
+                own: tuple[tuple, tuple], pair: tuple[str, str, str]) -> list[dict[str, Any]]:
     """The per-seed differences of ``b``'s runs over ``a``'s (each ``{seed: run}``) as one row
-    (none without a seed where both have finished). ``own``: the sides' own keys, shown in it."""
+    (none without a seed where both have finished). ``own``: each side's own keys, shown in it
+    (a key both sides have once; one only a side has as ``KEY (A)`` or ``KEY (B)``)."""
     key, a_name, b_name = pair
     seeds = sorted(s for s in set(a) & set(b) if not (math.isnan(a[s]["train"]) or math.isnan(b[s]["train"])))
     if not seeds:
         return []
-    first = {**a[seeds[0]]["values"], **{k: v for k, v in b[seeds[0]]["values"].items() if v is not None}}
-    row: dict[str, Any] = {k: _jsonable(first[k]) for k in [*others, *dict(own)]}
-    row.update(a=a_name, b=b_name, n=len(seeds), seeds=seeds)
+    va, vb = a[seeds[0]]["values"], b[seeds[0]]["values"]
+    own_a, own_b = dict(own[0]), dict(own[1])
+    row: dict[str, Any] = {k: _jsonable(va[k]) for k in others}
+    for k in sorted(own_a.keys() & own_b.keys()):
+        row[k] = _jsonable(va[k])
+    row.update({f"{k} ({a_name})": _jsonable(va[k]) for k in sorted(own_a.keys() - own_b.keys())})
+    row.update({f"{k} ({b_name})": _jsonable(vb[k]) for k in sorted(own_b.keys() - own_a.keys())})
+    row.update(a=a_name, b=b_name, n=len(seeds), seeds=seeds,
+               runs={"a": [a[s]["run"] for s in seeds], "b": [b[s]["run"] for s in seeds]})
     if key != "agent":
         row["key"] = key
     for metric in ("train", "eval"):
@@ -306,15 +323,19 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     for row in result.get("paired", []):
         lines.append("")
-        where = ", ".join(f"{k}={row[k]}" for k in keys if k in row)
+        where = ", ".join(f"{k}={v}" for k, v in row.items()
+                          if k not in ("a", "b", "n", "seeds", "runs", "key", "train", "eval"))
         named = ((row["b"], row["a"]) if "key" not in row
                  else (f"{row['key']}={row['b']}", f"{row['key']}={row['a']}"))
         lines.append(f"{named[0]} - {named[1]} ({where or 'all runs'}; seeds {row['seeds']}):")
         for m in ("train", "eval"):
             r = row[m]
+            if math.isnan(r["diff_mean"]):
+                lines.append(f"  {m}: no {m} episodes in the window")
+                continue
             lo, hi = r["base_ci95"]
             # A percentage of a base whose interval holds 0 (or that is 0) measures nothing.
             pct = (f"{r['gain_pct']:+.1f}%" if r["base_mean"] and not lo <= 0 <= hi
-                   else f"no percentage ({row['a']}'s interval holds 0)")
+                   else f"no percentage ({named[1]}'s interval holds 0)")
             lines.append(f"  {m}: {r['diff_mean']:+.2f} ± {r['diff_se']:.2f}, 95% CI {ci(r['ci95'])}, {pct}")
     return "\n".join(lines)
