@@ -34,19 +34,8 @@ from typing import Any
 import numpy as np
 
 from nsrl.errors import OneLineParser, run_script
-from nsrl.experiments.aggregate import aggregate
+from nsrl.experiments.aggregate import aggregate, pair_cell, pair_names, parse_pair, window_returns
 from nsrl.experiments.config import load_config
-
-
-def window_returns(rows: list[dict[str, str]], steps: int) -> np.ndarray:
-    """The train returns a run's score averages (``aggregate.run_score``'s default window)."""
-    return np.array(
-        [
-            float(r["return"])
-            for r in rows
-            if int(r["step"]) >= steps * 2 / 3 and r.get("phase", "train") == "train"
-        ]
-    )
 
 
 def run_noise(returns: np.ndarray) -> dict[str, float]:
@@ -111,7 +100,7 @@ def noise_by_run(result: dict[str, Any]) -> dict[str, dict[str, float]]:
         if math.isnan(item["train"]):
             continue  # not finished, or no train episode in its window
         steps = load_config(Path(item["run"]) / "config.toml", saved=True).train.steps
-        out[item["run"]] = run_noise(window_returns(item["rows"], steps))
+        out[item["run"]] = run_noise(np.array(window_returns(item["rows"], steps)))
     return out
 
 
@@ -131,13 +120,7 @@ def main() -> None:
     missing = [str(r) for r in args.roots if not r.is_dir()]
     if missing:
         ap.error(f"no such folder: {missing[0]}")
-    pairs: list[tuple[str, str, str]] = []
-    for p in args.paired:
-        key, _, pair = p.partition("=") if "=" in p.partition(":")[0] else ("agent", "", p)
-        a, sep, b = pair.rpartition(":")
-        if not sep or not a or not b or not key:
-            ap.error(f"--paired takes A:B (two agents) or KEY=A:B, got {p!r}")
-        pairs.append((key, a, b))
+    pairs = [parse_pair(p) for p in args.paired]  # a bad one: UsageError, one line
     result = aggregate(args.roots, paired=pairs or None)
     noise = noise_by_run(result)
     keys = result["keys"]
@@ -168,11 +151,7 @@ def main() -> None:
         print(f"| {env} | {p['groups']} | {p['runs']} | {p['dof']} | {f2(p['sd'])} | {f2(p['se'])} |")
     shown_pair = None
     for row in result.get("paired", []):
-        what = (
-            (row["b"], row["a"])
-            if "key" not in row
-            else (f"{row['key']}={row['b']}", f"{row['key']}={row['a']}")
-        )
+        what = pair_names(row)
         if what != shown_pair:
             shown_pair = what
             print(
@@ -185,11 +164,7 @@ def main() -> None:
         a = [noise[r] for r in row["runs"]["a"]]
         b = [noise[r] for r in row["runs"]["b"]]
         p = paired_noise(a, b)
-        cell = ", ".join(
-            f"{k}={v}"
-            for k, v in row.items()
-            if k not in ("a", "b", "n", "seeds", "runs", "key", "train", "eval")
-        )
+        cell = pair_cell(row)
         shown = (f"| {cell or 'all runs'} | {p['seeds']} | {p['mean']:+.2f} | {f2(p['sd'])}"
                  f" | {f2(p['unrelated_sd'])} | {f2(p['noise_sd'])} |")
         print(shown)

@@ -256,16 +256,9 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 
 
 def cmd_aggregate(a: argparse.Namespace) -> int:
-    from nsrl.experiments.aggregate import aggregate, format_table, parse_window, write_tidy_csv
+    from nsrl.experiments.aggregate import aggregate, format_table, parse_pair, parse_window, write_tidy_csv
 
-    paired: list[tuple[str, ...]] = []
-    for text in a.paired or []:
-        key, eq, pair = text.partition("=") if "=" in text.partition(":")[0] else ("agent", "", text)
-        left, sep, right = pair.rpartition(":")  # a value may hold ':' (m=0.5:2.0); the last one splits
-        if not sep or not left or not right or (eq and not key):
-            raise UsageError(f"bad --paired {text!r}: expected A:B, two agent names, or KEY=A:B, two"
-                             " values of a config key")
-        paired.append((key, left, right))
+    paired = [parse_pair(text) for text in a.paired or []]
     result = aggregate(a.dir, parse_window(a.window), paired or None)
     csv_path = write_tidy_csv(result, a.csv or a.dir[0] / "aggregate.csv")
     result.pop("_runs")

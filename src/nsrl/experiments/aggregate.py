@@ -91,14 +91,19 @@ def read_rows(run: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def run_score(rows: list[dict[str, str]], steps: int, window: tuple[int, int] | None) -> tuple[float, float]:
-    """Mean train and eval return over steps in ``(lo, hi]``, by default the last third."""
+def window_returns(rows: list[dict[str, str]], steps: int, window: tuple[int, int] | None = None,
+                   phase: str = "train") -> list[float]:
+    """The returns of ``phase`` episodes over steps in ``(lo, hi]``, by default the last third."""
     if window is None:
         span = [r for r in rows if int(r["step"]) >= steps * 2 / 3]
     else:
         span = [r for r in rows if window[0] < int(r["step"]) <= window[1]]
-    train = [float(r["return"]) for r in span if r.get("phase", "train") == "train"]
-    evals = [float(r["return"]) for r in span if r.get("phase") == "eval"]
+    return [float(r["return"]) for r in span if r.get("phase", "train") == phase]
+
+
+def run_score(rows: list[dict[str, str]], steps: int, window: tuple[int, int] | None) -> tuple[float, float]:
+    """Mean train and eval return over steps in ``(lo, hi]``, by default the last third."""
+    train, evals = window_returns(rows, steps, window), window_returns(rows, steps, window, "eval")
     return (float(np.mean(train)) if train else math.nan, float(np.mean(evals)) if evals else math.nan)
 
 
@@ -185,6 +190,28 @@ def aggregate(root: Path | list[Path], window: tuple[int, int] | None = None,
 
 def _jsonable(v: Any) -> Any:
     return list(v) if isinstance(v, tuple) else v
+
+
+def parse_pair(text: str) -> tuple[str, str, str]:
+    """``A:B`` (two agents) as ``("agent", A, B)``, ``KEY=A:B`` as ``(KEY, A, B)``."""
+    key, _, pair = text.partition("=") if "=" in text.partition(":")[0] else ("agent", "", text)
+    left, sep, right = pair.rpartition(":")  # a value may hold ':' (m=0.5:2.0); the last one splits
+    if not sep or not left or not right or not key:
+        raise UsageError(f"bad --paired {text!r}: --paired takes A:B, two agent names, or KEY=A:B, two"
+                         " values of a config key")
+    return key, left, right
+
+
+def pair_names(row: dict[str, Any]) -> tuple[str, str]:
+    """A pair's two sides as its table names them: ``(B, A)``, or ``(KEY=B, KEY=A)``."""
+    return ((row["b"], row["a"]) if "key" not in row
+            else (f"{row['key']}={row['b']}", f"{row['key']}={row['a']}"))
+
+
+def pair_cell(row: dict[str, Any]) -> str:
+    """The settings a pair's row holds fixed, as ``key=value, ...``."""
+    return ", ".join(f"{k}={v}" for k, v in row.items()
+                     if k not in ("a", "b", "n", "seeds", "runs", "key", "train", "eval"))
 
 
 def shown(v: Any) -> str:
@@ -323,10 +350,7 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     for row in result.get("paired", []):
         lines.append("")
-        where = ", ".join(f"{k}={v}" for k, v in row.items()
-                          if k not in ("a", "b", "n", "seeds", "runs", "key", "train", "eval"))
-        named = ((row["b"], row["a"]) if "key" not in row
-                 else (f"{row['key']}={row['b']}", f"{row['key']}={row['a']}"))
+        where, named = pair_cell(row), pair_names(row)
         lines.append(f"{named[0]} - {named[1]} ({where or 'all runs'}; seeds {row['seeds']}):")
         for m in ("train", "eval"):
             r = row[m]
