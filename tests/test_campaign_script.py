@@ -18,8 +18,9 @@ import pytest
 SCRIPT = Path(__file__).resolve().parents[1] / "results" / "paper" / "full" / "campaign.sh"
 REL = "results/paper/full/campaign.sh"
 
-pytestmark = pytest.mark.skipif(shutil.which("bash") is None or shutil.which("git") is None,
-                                reason="needs bash and git")
+pytestmark = pytest.mark.skipif(
+    any(shutil.which(tool) is None for tool in ("bash", "git", "pgrep", "setsid")),
+    reason="needs bash, git, pgrep and setsid")
 
 
 def _git(repo: Path, *args: str) -> str:
