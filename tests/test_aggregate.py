@@ -55,6 +55,9 @@ def test_groups_scores_and_paired_differences(tmp_path):
     # sac's scores 1, 2, 0 give an interval from 0: the table gives no percentage of that base.
     assert pair["train"]["base_ci95"][0] == pytest.approx(0.0)
     assert "95% CI [1.00, 4.00], no percentage (sac's interval holds 0)" in format_table(res)
+    # each pair's line counts the seeds where B is ahead and gives rliable's P(improvement)
+    p_imp = pair["train"]["prob_improvement"]
+    assert f"; oracle ahead on 3 of 3 seeds, P(improvement) {p_imp:.2f}" in format_table(res)
     both = aggregate(tmp_path, paired=[("sac", "oracle"), ("oracle", "sac")])["paired"]  # two pairs
     there = {(p["a"], p["b"]): p for p in both if p["env.uncertainty"] == "high"}
     assert there[("oracle", "sac")]["train"]["diffs"] == pytest.approx([-2.0, -1.0, -4.0])

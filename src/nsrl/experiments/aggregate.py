@@ -361,5 +361,8 @@ def format_table(result: dict[str, Any]) -> str:
             # A percentage of a base whose interval holds 0 (or that is 0) measures nothing.
             pct = (f"{r['gain_pct']:+.1f}%" if r["base_mean"] and not lo <= 0 <= hi
                    else f"no percentage ({named[1]}'s interval holds 0)")
-            lines.append(f"  {m}: {r['diff_mean']:+.2f} ± {r['diff_se']:.2f}, 95% CI {ci(r['ci95'])}, {pct}")
+            ahead = sum(x > 0 for x in r["diffs"])
+            lines.append(f"  {m}: {r['diff_mean']:+.2f} ± {r['diff_se']:.2f}, 95% CI {ci(r['ci95'])}, {pct};"
+                         f" {named[0]} ahead on {ahead} of {len(r['diffs'])} seeds,"
+                         f" P(improvement) {r['prob_improvement']:.2f}")
     return "\n".join(lines)
