@@ -11,8 +11,12 @@ the rank correlation of the two, with 95% bootstrap intervals (runs resampled wi
   correlation also measures whether the easy cells are the ones where ``v`` reads well; this one
   asks only whether, among runs of one cell, the better-inferring runs earn more.
 
-The probes are cached in ``OUT/probes.jsonl`` (one JSON line per run and checkpoint step), so a
-rerun probes only new runs. Writes ``OUT/summary.md`` and ``OUT/runs.csv``.
+The probes are cached in ``OUT/probes.jsonl`` (one JSON line per run), so a rerun probes only new
+runs. A probe needs the run's final checkpoint; a finished run whose checkpoints are gone (a run
+folder kept without them, as under ``results/``) and that has no probe cached is left out, and
+``summary.md`` names it. So probe a campaign's runs while their checkpoints are there:
+``results/paper/full/campaign.sh`` runs this study after every run that ends. Writes
+``OUT/summary.md`` and ``OUT/runs.csv``.
 
     python studies/inference_vs_return.py results/paper/full/runs/nav2d --agent tde-ogd \\
         --out results/studies/inference_vs_return/nav2d
@@ -34,6 +38,7 @@ from nsrl.experiments import stats
 from nsrl.experiments.aggregate import find_runs, finished, read_rows, run_score
 from nsrl.experiments.config import load_config
 from nsrl.experiments.provenance import git_sha, portable_path
+from nsrl.experiments.run_folder import RunFolder
 
 
 def within_cell_rho(cells: list[tuple[np.ndarray, np.ndarray]]) -> float:
@@ -134,8 +139,12 @@ def main() -> None:
             if line.strip():
                 d = json.loads(line)
                 cache[d["run"]] = d
-    table, by_cell = [], {}
+    table, by_cell, gone = [], {}, []
     for run, cfg in runs:
+        cached = cache.get(portable_path(run), {}).get("episodes") == args.episodes
+        if not cached and RunFolder(run).latest_step() is None:
+            gone.append(portable_path(run))  # finished, checkpoints deleted, never probed
+            continue
         p = probe_cached(run, cache, cache_path, args.episodes)
         train, _ = run_score(read_rows(run), cfg.train.steps, None)
         cell = (cfg.env.id, str(cfg.env.dynamics), str(cfg.env.uncertainty))
@@ -144,6 +153,8 @@ def main() -> None:
         if not np.isnan(train):
             by_cell.setdefault(cell, []).append((p["r2_v"], train))
         print(f"{portable_path(run)}: r2_v {p['r2_v']:.3f}, score {train:.2f}", flush=True)
+    if not table:
+        raise UsageError(f"none of the {len(runs)} finished runs can be probed: their checkpoints are gone")
     cells = [(np.array([a for a, _ in v]), np.array([b for _, b in v])) for v in by_cell.values()]
     result = rank_correlations(cells)
     with open(args.out / "runs.csv", "w", newline="") as f:
@@ -162,6 +173,9 @@ def main() -> None:
             " score (95% interval, runs resampled within their cell):\n\n"
             f"- pooled: {line('pooled')}\n- within cells: {line('within')}\n\n"
             "Per run: [`runs.csv`](runs.csv); the probes: [`probes.jsonl`](probes.jsonl).\n")
+    if gone:
+        text += (f"\nNot probed: {len(gone)} finished runs whose checkpoints were gone before a probe:\n\n"
+                 + "".join(f"- `{g}`\n" for g in gone))
     (args.out / "summary.md").write_text(text)
     print(text)
 

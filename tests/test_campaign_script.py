@@ -59,12 +59,15 @@ def test_dry_start_prints_one_command_per_lane_and_changes_nothing(repo: Path) -
     out = _run(repo, "start", "all", "fig4,fig5,fig3", "fig8@sac,oracle", DRY="1")
     assert out.returncode == 0, out.stderr
     lines = out.stdout.strip().splitlines()
-    assert len(lines) == 2
+    assert len(lines) == 3
     assert lines[0].startswith("lane a: OMP_NUM_THREADS=1 PYTHONPATH=../campaign/src")
     assert "reproduce fig4 fig5 fig3 --budget full --out results/paper/full --workers 1" in lines[0]
     assert "--agents" not in lines[0]  # "all": every agent
     assert "reproduce fig8 --budget full" in lines[1]
     assert "--agents sac,oracle --workers 1" in lines[1]
+    assert lines[2].startswith("lane p: every 300 s, OMP_NUM_THREADS=1 PYTHONPATH=../campaign/src")
+    assert lines[2].endswith("../campaign/studies/inference_vs_return.py PANELS --agent tde-ogd --out "
+                             "results/studies/inference_vs_return/full")
     assert not (repo.parent / "campaign").exists()
     assert not (repo / "runs").exists()
 
@@ -72,7 +75,8 @@ def test_dry_start_prints_one_command_per_lane_and_changes_nothing(repo: Path) -
 def test_dry_start_with_lane_b_none_gives_lane_a_both_workers(repo: Path) -> None:
     out = _run(repo, "start", "sac,oracle", "fig4", "none", DRY="1")
     assert out.returncode == 0, out.stderr
-    (line,) = out.stdout.strip().splitlines()
+    line, probes = out.stdout.strip().splitlines()
+    assert probes.startswith("lane p:")
     assert line.startswith("lane a:")
     assert line.endswith("reproduce fig4 --budget full --out results/paper/full --agents sac,oracle "
                          "--workers 2")
@@ -114,6 +118,28 @@ def test_stage_adds_only_runs_whose_last_record_is_end(repo: Path) -> None:
     assert _run(repo, "status").stdout.strip().endswith("finished runs: 2")
 
 
+def test_probe_passes_the_existing_panels_and_stage_adds_the_probes(repo: Path, tmp_path: Path) -> None:
+    fake = tmp_path / "fake-python"  # writes what a pass of the study would, and its arguments
+    fake.write_text('#!/usr/bin/env bash\n'
+                    'out="${@: -1}"; mkdir -p "$out"\n'
+                    'echo "$OMP_NUM_THREADS $PYTHONPATH $*" > "$out/probes.jsonl"\n')
+    fake.chmod(0o755)
+    assert _run(repo, "probe", PYTHON=str(fake)).stdout.strip() == "campaign.sh: no runs to probe yet"
+    _run_folder(repo, "nav2d", "agent-tde-ogd_seed-100", "end")
+    _run_folder(repo, "minitaur", "agent-tde-ogd_seed-100", "start")
+    out = _run(repo, "probe", PYTHON=str(fake))
+    assert out.returncode == 0, out.stderr
+    probes = repo / "results" / "studies" / "inference_vs_return" / "full" / "probes.jsonl"
+    assert probes.read_text().strip() == (
+        "1 ../campaign/src ../campaign/studies/inference_vs_return.py results/paper/full/runs/nav2d"
+        " results/paper/full/runs/minitaur --agent tde-ogd --out results/studies/inference_vs_return/full")
+    assert "probed runs: 1" in _run(repo, "status").stdout
+    staged = _run(repo, "stage").stdout
+    assert "staged 1 finished runs" in staged and "staged the on-policy probes" in staged
+    assert "results/studies/inference_vs_return/full/probes.jsonl" in _git(
+        repo, "diff", "--cached", "--name-only").split()
+
+
 def test_start_runs_each_lane_from_a_clean_worktree_of_main(repo: Path, tmp_path: Path) -> None:
     calls = tmp_path / "calls"
     calls.mkdir()
@@ -124,10 +150,16 @@ def test_start_runs_each_lane_from_a_clean_worktree_of_main(repo: Path, tmp_path
                     'echo "$OMP_NUM_THREADS $PYTHONPATH $*" > "$CALLS/$$"\n'
                     'for _ in $(seq 300); do [ -e "$HOLD" ] || exit 0; sleep 0.1; done\n')
     fake.chmod(0o755)
-    env = {"PY": str(fake), "CALLS": str(calls), "HOLD": str(hold)}
+    probe = tmp_path / "fake-python"  # lane p's pass: records that it ran
+    probe.write_text('#!/usr/bin/env bash\ntouch "$CALLS/../probed"\n')
+    probe.chmod(0o755)
+    (repo / "results" / "paper" / "full" / "runs" / "nav2d").mkdir(parents=True)
+    env = {"PY": str(fake), "CALLS": str(calls), "HOLD": str(hold), "PYTHON": str(probe),
+           "PROBE_EVERY": "1"}
     try:
         out = _run(repo, "start", "all", "fig4,fig5", "fig8@sac,oracle", **env)
         assert out.returncode == 0, out.stderr
+        assert "lane p: the on-policy probes of ended tde-ogd runs, every 1 s" in out.stdout
         tree = repo.parent / "campaign"
         assert _git(tree, "rev-parse", "HEAD") == _git(repo, "rev-parse", "main")
         deadline = time.monotonic() + 30
@@ -141,6 +173,11 @@ def test_start_runs_each_lane_from_a_clean_worktree_of_main(repo: Path, tmp_path
         ]
         status = _run(repo, "status").stdout
         assert "lane a (running)" in status and "lane b (running)" in status
+        assert "lane p (running)" in status
+        deadline = time.monotonic() + 30
+        while not (tmp_path / "probed").exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert (tmp_path / "probed").exists()
         again = _run(repo, "start", **env)
         assert again.returncode == 2
         assert "lane a is running" in again.stderr

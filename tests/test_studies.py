@@ -182,6 +182,21 @@ def test_inference_vs_return_probes_each_run_once(tmp_path):
     script("studies/inference_vs_return.py", *args)
     assert len((out / "probes.jsonl").read_text().splitlines()) == 2  # cached, not probed again
     assert main_refuses_other_agents(tmp_path / "runs", out)
+    # A finished run kept without its checkpoints (as under results/) and never probed is left out
+    # and named; the cached probes of the others still count, though their checkpoints are gone too.
+    import shutil
+
+    nsrl("train", *PENDULUM, "--agent", "tde", "--steps", 200, "--seed", 2, "--out",
+         tmp_path / "runs" / "tde-2", *FAST, *tiny)
+    for seed in (0, 1, 2):
+        shutil.rmtree(tmp_path / "runs" / f"tde-{seed}" / "checkpoints")
+    third = script("studies/inference_vs_return.py", *args).stdout
+    assert "2 runs in 1 cells" in third and "Not probed: 1 finished runs" in third
+    assert "tde-2" in (out / "summary.md").read_text()
+    assert len((out / "probes.jsonl").read_text().splitlines()) == 2
+    p = study_in_process("studies/inference_vs_return.py", tmp_path / "runs", "--agent", "tde",
+                         "--episodes", 3, "--out", out)  # other episodes: no cached probe fits
+    assert p.returncode == 2 and "none of the 3 finished runs can be probed" in p.stderr
 
 
 def main_refuses_other_agents(root, out) -> bool:

@@ -5,6 +5,7 @@
 #   results/paper/full/campaign.sh status    # the two commands' last lines, the finished runs
 #   results/paper/full/campaign.sh stage     # git add the runs that have ended, no others
 #   results/paper/full/campaign.sh stop      # SIGTERM both (runs resume from checkpoints)
+#   results/paper/full/campaign.sh probe     # one pass of the on-policy probes (start runs them)
 #
 # AGENTS is reproduce's --agents (default sac,oracle: the bounds; "all" for every agent). A lane is
 # the figures one command trains, one run at a time, comma-separated (default fig4 and fig8: one
@@ -13,6 +14,12 @@
 # main's head at each start), so edits in this checkout never reach them. DRY=1 start prints the
 # two commands and changes nothing (no checkout, no process, no log); PY overrides the nsrl command
 # (.venv/bin/nsrl).
+#
+# Beside the two lanes, start runs lane p: every PROBE_EVERY seconds (300) a pass of
+# studies/inference_vs_return.py (issue 26, part 4) probes each tde-ogd run that has ended and
+# has no probe yet, while its checkpoints are there (they stay out of git and do not outlive the
+# machine); the probes go to PROBES, which stage adds. Lane p ends after one more pass when
+# lanes a and b have ended. PYTHON overrides the interpreter (.venv/bin/python).
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 OUT=results/paper/full
@@ -20,19 +27,27 @@ TREE=../campaign
 LOGS=runs/campaign
 DRY=${DRY:-}
 PY=${PY:-.venv/bin/nsrl}
+PYTHON=${PYTHON:-.venv/bin/python}
+PROBES=results/studies/inference_vs_return/full
+PROBE_EVERY=${PROBE_EVERY:-300}
 
 # A run has ended when the last record of its provenance is an "end" (a run resumed towards a
 # higher step target has an older "end" before its "resume").
 ended() { tail -n 1 "$1/provenance.jsonl" 2>/dev/null | grep -q '"event": "end"'; }
 
 # The lane's process group while any of its processes runs nsrl (the group outlives its leader
-# when pool workers are still training; a stale file, or a number reused, says nothing).
+# when pool workers are still training; a stale file, or a number reused, says nothing); lane p's
+# while its loop (this script) runs.
 running() {
-  local f="$LOGS/lane-$1.pgid" pg
+  local f="$LOGS/lane-$1.pgid" pg pattern=nsrl
+  [ "$1" = p ] && pattern=campaign.sh
   [ -s "$f" ] || return 1
   pg=$(cat "$f")
-  pgrep -g "$pg" -f nsrl > /dev/null && echo "$pg"
+  pgrep -g "$pg" -f "$pattern" > /dev/null && echo "$pg"
 }
+
+# The panels' folders that exist (the probe's roots).
+probe_roots() { for p in nav2d drone minitaur; do [ -d "$OUT/runs/$p" ] && echo "$OUT/runs/$p"; done; true; }
 
 # The panels (run folders) a figure trains: two lanes must not share one.
 panels() {
@@ -69,9 +84,11 @@ start)
       echo "lane $([ "$i" = 0 ] && echo a || echo b): OMP_NUM_THREADS=1 PYTHONPATH=$TREE/src $PY reproduce" \
         "${figs//,/ } --budget full --out $OUT$flag --workers $workers"
     done
+    echo "lane p: every ${PROBE_EVERY} s, OMP_NUM_THREADS=1 PYTHONPATH=$TREE/src $PYTHON" \
+      "$TREE/studies/inference_vs_return.py PANELS --agent tde-ogd --out $PROBES"
     exit 0
   fi
-  for lane in a b; do
+  for lane in a b p; do
     if pg=$(running "$lane"); then
       echo "campaign.sh: lane $lane is running (process group $pg); stop it first" >&2
       exit 2
@@ -98,9 +115,30 @@ start)
     echo "campaign.sh: lane $lane: ${figs[*]} (agents: $these, $workers at a time) at" \
       "$(git -C "$TREE" rev-parse --short HEAD)"
   done
+  setsid nohup bash "$0" probe-loop >> "$LOGS/lane-p.log" 2>&1 < /dev/null &
+  echo $! > "$LOGS/lane-p.pgid"
+  echo "campaign.sh: lane p: the on-policy probes of ended tde-ogd runs, every $PROBE_EVERY s"
+  ;;
+probe)
+  mapfile -t roots < <(probe_roots)
+  if [ "${#roots[@]}" = 0 ]; then echo "campaign.sh: no runs to probe yet"; exit 0; fi
+  env OMP_NUM_THREADS=1 PYTHONPATH="$TREE/src" "$PYTHON" "$TREE/studies/inference_vs_return.py" \
+    "${roots[@]}" --agent tde-ogd --out "$PROBES"
+  ;;
+probe-loop)  # lane p (start runs it): a pass every PROBE_EVERY s, and a last one once a and b end
+  pass() { echo "$(date -u +%FT%TZ) probe pass"; bash "$0" probe 2>&1 | tail -n 3 || true; }
+  while :; do
+    pass
+    sleep "$PROBE_EVERY"
+    live=0
+    for lane in a b; do if running "$lane" > /dev/null; then live=1; fi; done
+    [ "$live" = 1 ] || break
+  done
+  pass
+  echo "$(date -u +%FT%TZ) lanes a and b have ended: lane p ends"
   ;;
 status)
-  for lane in a b; do
+  for lane in a b p; do
     if [ -f "$LOGS/lane-$lane.log" ]; then
       state=$(running "$lane" > /dev/null && echo running || echo "not running")
       echo "lane $lane ($state): $(tail -n 1 "$LOGS/lane-$lane.log")"
@@ -109,6 +147,8 @@ status)
   n=0
   for d in "$OUT"/runs/*/agent-*; do ended "$d" && n=$((n + 1)); done
   echo "finished runs: $n"
+  [ -f "$PROBES/probes.jsonl" ] && echo "probed runs: $(grep -c . "$PROBES/probes.jsonl")"
+  true
   ;;
 stage)
   n=0
@@ -119,16 +159,20 @@ stage)
     fi
   done
   echo "campaign.sh: staged $n finished runs"
+  if [ -d "$PROBES" ] && [ -n "$(git status --porcelain -- "$PROBES")" ]; then
+    git add -- "$PROBES"
+    echo "campaign.sh: staged the on-policy probes ($PROBES)"
+  fi
   ;;
 stop)
-  for lane in a b; do
+  for lane in a b p; do
     if pg=$(running "$lane"); then kill -TERM -- "-$pg"; fi
     rm -f "$LOGS/lane-$lane.pgid"
   done
   echo "campaign.sh: stopped"
   ;;
 *)
-  echo "usage: results/paper/full/campaign.sh start [AGENTS [LANE_A [LANE_B]]] | status | stage | stop" >&2
+  echo "usage: results/paper/full/campaign.sh start [AGENTS [LANE_A [LANE_B]]] | status | stage | stop | probe" >&2
   exit 2
   ;;
 esac
