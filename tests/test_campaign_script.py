@@ -127,6 +127,7 @@ def test_probe_passes_the_existing_panels_and_stage_adds_the_probes(repo: Path, 
     assert _run(repo, "probe", PYTHON=str(fake)).stdout.strip() == "campaign.sh: no runs to probe yet"
     _run_folder(repo, "nav2d", "agent-tde-ogd_seed-100", "end")
     _run_folder(repo, "minitaur", "agent-tde-ogd_seed-100", "start")
+    (repo / "results" / "paper" / "full" / "runs" / "drone" / "configs").mkdir(parents=True)  # no run
     out = _run(repo, "probe", PYTHON=str(fake))
     assert out.returncode == 0, out.stderr
     probes = repo / "results" / "studies" / "inference_vs_return" / "full" / "probes.jsonl"
@@ -153,7 +154,7 @@ def test_start_runs_each_lane_from_a_clean_worktree_of_main(repo: Path, tmp_path
     probe = tmp_path / "fake-python"  # lane p's pass: records that it ran
     probe.write_text('#!/usr/bin/env bash\ntouch "$CALLS/../probed"\n')
     probe.chmod(0o755)
-    (repo / "results" / "paper" / "full" / "runs" / "nav2d").mkdir(parents=True)
+    _run_folder(repo, "nav2d", "agent-tde-ogd_seed-100", "start")
     env = {"PY": str(fake), "CALLS": str(calls), "HOLD": str(hold), "PYTHON": str(probe),
            "PROBE_EVERY": "1"}
     try:

@@ -46,8 +46,13 @@ running() {
   pgrep -g "$pg" -f "$pattern" > /dev/null && echo "$pg"
 }
 
-# The panels' folders that exist (the probe's roots).
-probe_roots() { for p in nav2d drone minitaur; do [ -d "$OUT/runs/$p" ] && echo "$OUT/runs/$p"; done; true; }
+# The panels' folders that hold a run (the probe's roots).
+probe_roots() {
+  for p in nav2d drone minitaur; do
+    compgen -G "$OUT/runs/$p/agent-*/metrics.csv" > /dev/null && echo "$OUT/runs/$p"
+  done
+  true
+}
 
 # The panels (run folders) a figure trains: two lanes must not share one.
 panels() {
