@@ -65,7 +65,7 @@ def test_dry_start_prints_one_command_per_lane_and_changes_nothing(repo: Path) -
     assert "--agents" not in lines[0]  # "all": every agent
     assert "reproduce fig8 --budget full" in lines[1]
     assert "--agents sac,oracle --workers 1" in lines[1]
-    assert lines[2].startswith("lane p: every 300 s, OMP_NUM_THREADS=1 PYTHONPATH=../campaign/src")
+    assert lines[2].startswith("lane p: every 60 s, OMP_NUM_THREADS=1 PYTHONPATH=../campaign/src")
     assert lines[2].endswith("../campaign/studies/inference_vs_return.py PANELS --agent tde-ogd --out "
                              "results/studies/inference_vs_return/full")
     assert not (repo.parent / "campaign").exists()
@@ -118,6 +118,11 @@ def test_stage_adds_only_runs_whose_last_record_is_end(repo: Path) -> None:
     assert _run(repo, "status").stdout.strip().endswith("finished runs: 2")
 
 
+def _checkpoint(run: Path) -> None:
+    (run / "checkpoints").mkdir()
+    (run / "checkpoints" / "step_0000030000.pt").write_bytes(b"")
+
+
 def test_probe_passes_the_existing_panels_and_stage_adds_the_probes(repo: Path, tmp_path: Path) -> None:
     fake = tmp_path / "fake-python"  # writes what a pass of the study would, and its arguments
     fake.write_text('#!/usr/bin/env bash\n'
@@ -125,9 +130,12 @@ def test_probe_passes_the_existing_panels_and_stage_adds_the_probes(repo: Path, 
                     'echo "$OMP_NUM_THREADS $PYTHONPATH $*" > "$out/probes.jsonl"\n')
     fake.chmod(0o755)
     assert _run(repo, "probe", PYTHON=str(fake)).stdout.strip() == "campaign.sh: no runs to probe yet"
-    _run_folder(repo, "nav2d", "agent-tde-ogd_seed-100", "end")
+    ended = _run_folder(repo, "nav2d", "agent-tde-ogd_seed-100", "end")
     _run_folder(repo, "minitaur", "agent-tde-ogd_seed-100", "start")
     (repo / "results" / "paper" / "full" / "runs" / "drone" / "configs").mkdir(parents=True)  # no run
+    waiting = "campaign.sh: no ended tde-ogd run waits for its probe"
+    assert _run(repo, "probe", PYTHON=str(fake)).stdout.strip() == waiting  # no checkpoints: no probe
+    _checkpoint(ended)
     out = _run(repo, "probe", PYTHON=str(fake))
     assert out.returncode == 0, out.stderr
     probes = repo / "results" / "studies" / "inference_vs_return" / "full" / "probes.jsonl"
@@ -135,6 +143,8 @@ def test_probe_passes_the_existing_panels_and_stage_adds_the_probes(repo: Path, 
         "1 ../campaign/src ../campaign/studies/inference_vs_return.py results/paper/full/runs/nav2d"
         " results/paper/full/runs/minitaur --agent tde-ogd --out results/studies/inference_vs_return/full")
     assert "probed runs: 1" in _run(repo, "status").stdout
+    probes.write_text(f'{{"run": "{ended.relative_to(repo)}", "r2_v": 0.9}}\n')  # probed: no pass
+    assert _run(repo, "probe", PYTHON=str(fake)).stdout.strip() == waiting
     staged = _run(repo, "stage").stdout
     assert "staged 1 finished runs" in staged and "staged the on-policy probes" in staged
     assert "results/studies/inference_vs_return/full/probes.jsonl" in _git(
@@ -154,7 +164,7 @@ def test_start_runs_each_lane_from_a_clean_worktree_of_main(repo: Path, tmp_path
     probe = tmp_path / "fake-python"  # lane p's pass: records that it ran
     probe.write_text('#!/usr/bin/env bash\ntouch "$CALLS/../probed"\n')
     probe.chmod(0o755)
-    _run_folder(repo, "nav2d", "agent-tde-ogd_seed-100", "start")
+    _checkpoint(_run_folder(repo, "nav2d", "agent-tde-ogd_seed-100", "end"))
     env = {"PY": str(fake), "CALLS": str(calls), "HOLD": str(hold), "PYTHON": str(probe),
            "PROBE_EVERY": "1"}
     try:

@@ -15,7 +15,7 @@
 # two commands and changes nothing (no checkout, no process, no log); PY overrides the nsrl command
 # (.venv/bin/nsrl).
 #
-# Beside the two lanes, start runs lane p: every PROBE_EVERY seconds (300) a pass of
+# Beside the two lanes, start runs lane p: every PROBE_EVERY seconds (60) a pass of
 # studies/inference_vs_return.py (issue 26, part 4) probes each tde-ogd run that has ended and
 # has no probe yet, while its checkpoints are there (they stay out of git and do not outlive the
 # machine); the probes go to PROBES, which stage adds. Lane p ends after one more pass when
@@ -29,7 +29,7 @@ DRY=${DRY:-}
 PY=${PY:-.venv/bin/nsrl}
 PYTHON=${PYTHON:-.venv/bin/python}
 PROBES=results/studies/inference_vs_return/full
-PROBE_EVERY=${PROBE_EVERY:-300}
+PROBE_EVERY=${PROBE_EVERY:-60}
 
 # A run has ended when the last record of its provenance is an "end" (a run resumed towards a
 # higher step target has an older "end" before its "resume").
@@ -127,6 +127,15 @@ start)
 probe)
   mapfile -t roots < <(probe_roots)
   if [ "${#roots[@]}" = 0 ]; then echo "campaign.sh: no runs to probe yet"; exit 0; fi
+  # Python only when an ended tde-ogd run with its checkpoints has no probe yet (a pass is cheap)
+  todo=0
+  for d in "$OUT"/runs/*/agent-tde-ogd_*; do
+    if ended "$d" && compgen -G "$d/checkpoints/step_*.pt" > /dev/null &&
+      ! grep -qF "\"run\": \"$d\"" "$PROBES/probes.jsonl" 2> /dev/null; then
+      todo=$((todo + 1))
+    fi
+  done
+  if [ "$todo" = 0 ]; then echo "campaign.sh: no ended tde-ogd run waits for its probe"; exit 0; fi
   env OMP_NUM_THREADS=1 PYTHONPATH="$TREE/src" "$PYTHON" "$TREE/studies/inference_vs_return.py" \
     "${roots[@]}" --agent tde-ogd --out "$PROBES"
   ;;
