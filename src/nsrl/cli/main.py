@@ -101,6 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
                          " KEY is B over those whose KEY is A, e.g. tde.paper=false:true (repeat it"
                          " for more pairs)")
     ag.add_argument("--csv", type=Path, help="the tidy CSV (default: the first DIR's aggregate.csv)")
+    ag.add_argument("--seeds", metavar="100-109|1,4,7", help="only the runs of these seeds")
+    ag.add_argument("--paired-table", action="store_true",
+                    help="print the --paired differences as markdown tables (a row per cell, with"
+                         " a verdict from the paired interval) instead of the groups")
 
     rp = sub.add_parser("reproduce", help="the paper's figures 3, 4, 5, 7, 8: runs, PNG, CSV and claims")
     rp.add_argument("figures", nargs="+", metavar="FIGURE", help="fig3, fig4, fig5, fig7, fig8 or all")
@@ -256,14 +260,28 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 
 
 def cmd_aggregate(a: argparse.Namespace) -> int:
-    from nsrl.experiments.aggregate import aggregate, format_table, parse_pair, parse_window, write_tidy_csv
+    from nsrl.experiments.aggregate import (
+        aggregate,
+        format_paired_tables,
+        format_table,
+        parse_pair,
+        parse_window,
+        write_tidy_csv,
+    )
 
     paired = [parse_pair(text) for text in a.paired or []]
-    result = aggregate(a.dir, parse_window(a.window), paired or None)
+    if a.paired_table and not paired:
+        raise UsageError("--paired-table prints the --paired differences: give --paired A:B too")
+    if a.paired_table and a.json:
+        raise UsageError("give --json or --paired-table, not both")
+    seeds = None if a.seeds is None else parse_seeds(a.seeds)
+    result = aggregate(a.dir, parse_window(a.window), paired or None, seeds=seeds)
     csv_path = write_tidy_csv(result, a.csv or a.dir[0] / "aggregate.csv")
     result.pop("_runs")
     if a.json:
         print(json.dumps(result, indent=2))
+    elif a.paired_table:
+        print(format_paired_tables(result))
     else:
         print(format_table(result))
     print(f"tidy CSV: {csv_path}", file=sys.stderr)

@@ -13,7 +13,9 @@ standard error, the percentage gain of the means, a bootstrap interval of the me
 and the probability of improvement of B over A. A pair ``(KEY, A, B)`` compares the runs whose
 ``KEY`` is ``A`` with those whose ``KEY`` is ``B`` in the same way (say ``("tde.paper", "false",
 "true")``: the paper's TDE against nsrl's, agent by agent); values are written as in a config file
-(``false``, ``0.5``, ``high``).
+(``false``, ``0.5``, ``high``). ``seeds``: only the runs of those seeds (say the seeds held out
+while a study was built). :func:`format_paired_tables` prints the pairs as markdown tables, one
+row per cell, with a verdict from the paired interval.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import csv
 import math
 import os
 import tomllib
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -133,10 +136,11 @@ Pair = tuple[str, str] | tuple[str, str, str]  # (A, B): agents; (KEY, A, B): va
 
 
 def aggregate(root: Path | list[Path], window: tuple[int, int] | None = None,
-              paired: Pair | list[Pair] | None = None) -> dict[str, Any]:
+              paired: Pair | list[Pair] | None = None, seeds: Collection[int] | None = None
+              ) -> dict[str, Any]:
     """The summary of every run under ``root`` (a folder or several; see the module docstring), as
     a JSON-able dict. ``paired``: one pair or a list of them; ``"paired"`` then holds every pair's
-    entries."""
+    entries. ``seeds``: only the runs of these seeds."""
     roots = [root] if isinstance(root, Path) else list(root)
     runs, seen = [], set()
     for r in (run for folder in roots for run in find_runs(folder)):
@@ -144,6 +148,13 @@ def aggregate(root: Path | list[Path], window: tuple[int, int] | None = None,
             seen.add(os.path.realpath(r))
             runs.append(r)
     configs = {r: agent_config(tomllib.loads((r / "config.toml").read_text())) for r in runs}
+    if seeds is not None:
+        chosen = {r: c for r, c in configs.items() if c.get("train.seed") in set(seeds)}
+        if not chosen:
+            here = sorted({c.get("train.seed") for c in configs.values()}, key=str)
+            raise UsageError(f"no runs of seeds {sorted(seeds)} under {', '.join(map(str, roots))};"
+                             f" the seeds here: {', '.join(map(str, here))}")
+        runs, configs = [r for r in runs if r in chosen], chosen
     every_key = sorted({k for c in configs.values() for k in c})
     # A key names groups where runs that have it disagree on it (a key only some runs have, e.g.
     # another agent's section, does not split runs that agree on it).
@@ -366,3 +377,50 @@ def format_table(result: dict[str, Any]) -> str:
                          f" {named[0]} ahead on {ahead} of {len(r['diffs'])} seeds,"
                          f" P(improvement) {r['prob_improvement']:.2f}")
     return "\n".join(lines)
+
+
+def verdict(row: dict[str, Any], metric: str = "train") -> str:
+    """What the paired 95% interval of a pair's row says: which side is ahead, or neither."""
+    lo, hi = row[metric]["ci95"]
+    if math.isnan(lo) or math.isnan(hi):
+        return "too few seeds"
+    b, a = pair_names(row)
+    if lo > 0:
+        return f"{b} ahead (interval above 0)"
+    if hi < 0:
+        return f"{a} ahead (interval below 0)"
+    return "not told apart (interval holds 0)"
+
+
+def format_paired_tables(result: dict[str, Any]) -> str:
+    """Each pair of ``result["paired"]`` as a markdown table: one row per cell, B - A in train and
+    eval score with its paired 95% interval, the seeds where B is ahead, rliable's P(improvement)
+    (train) and the verdict (:func:`verdict`, train score)."""
+
+    def diff(r: dict[str, Any]) -> str:
+        lo, hi = r["ci95"]
+        ci = "" if math.isnan(lo) else f" [{lo:+.2f}, {hi:+.2f}]"
+        return "-" if math.isnan(r["diff_mean"]) else f"{r['diff_mean']:+.2f}{ci}"
+
+    tables: dict[tuple, list[dict[str, Any]]] = {}
+    for row in result.get("paired", []):
+        tables.setdefault((row.get("key", "agent"), row["a"], row["b"]), []).append(row)
+    out = []
+    for rows in tables.values():
+        b, a = pair_names(rows[0])
+        cells = [k for k in rows[0] if k not in ("a", "b", "n", "seeds", "runs", "key", "train", "eval")]
+        head = [*cells, "seeds", f"{b} - {a} (train) [paired 95% CI]", f"seeds with {b} ahead",
+                "P(improvement)", "eval [paired 95% CI]", "verdict"]
+        lines = [f"{b} - {a}, paired by seed:", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for row in rows:
+            t = row["train"]
+            ahead = sum(x > 0 for x in t["diffs"])
+            seeds = row["seeds"]
+            span = (f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1))
+                    else ",".join(map(str, seeds)))
+            vals = [str(row.get(k)) for k in cells]
+            vals += [f"{span} ({row['n']})", diff(t), f"{ahead} of {len(t['diffs'])}",
+                     f"{t['prob_improvement']:.2f}", diff(row["eval"]), verdict(row)]
+            lines.append("| " + " | ".join(vals) + " |")
+        out.append("\n".join(lines))
+    return "\n\n".join(out)
