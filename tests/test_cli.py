@@ -200,3 +200,17 @@ def test_reproduce_dry_run_needs_no_out_and_a_real_run_does():
     assert "fig5 nav2d: 18 runs" in p.stdout
     p = nsrl("reproduce", "fig5", "--budget", "smoke", check=False)
     assert p.returncode == 2 and "reproduce needs --out DIR" in p.stderr
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly(monkeypatch, capsys):
+    """``nsrl aggregate ... | head``: the pipe closes under the output; no traceback, exit 141."""
+    import importlib
+
+    cli = importlib.import_module("nsrl.cli.main")  # the module (nsrl.cli.main is also the function)
+
+    def gone(_args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setitem(cli.COMMANDS, "envs", gone)
+    assert main(["envs"]) == 141
+    assert capsys.readouterr().err == ""

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import shlex
 import sys
 from collections.abc import Sequence
@@ -338,6 +340,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("nsrl: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (nsrl aggregate ... | head): end quietly, as cat does
+        with contextlib.suppress(OSError, ValueError):  # what stdout still buffers would raise at exit
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, what a shell reports for a tool ended by it
 
 
 if __name__ == "__main__":
