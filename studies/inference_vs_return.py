@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -139,13 +140,18 @@ def main() -> None:
             if line.strip():
                 d = json.loads(line)
                 cache[d["run"]] = d
-    table, by_cell, gone = [], {}, []
+    table, by_cell, gone, failed = [], {}, [], []
     for run, cfg in runs:
         cached = cache.get(portable_path(run), {}).get("episodes") == args.episodes
         if not cached and RunFolder(run).latest_step() is None:
             gone.append(portable_path(run))  # finished, checkpoints deleted, never probed
             continue
-        p = probe_cached(run, cache, cache_path, args.episodes)
+        try:
+            p = probe_cached(run, cache, cache_path, args.episodes)
+        except Exception as e:  # one run's failure is said and the others are probed
+            failed.append((portable_path(run), f"{type(e).__name__}: {e}"))
+            print(f"{portable_path(run)}: probe failed: {failed[-1][1]}", file=sys.stderr, flush=True)
+            continue
         train, _ = run_score(read_rows(run), cfg.train.steps, None)
         cell = (cfg.env.id, str(cfg.env.dynamics), str(cfg.env.uncertainty))
         table.append({"run": portable_path(run), "agent": cfg.agent, "env": cell[0], "dynamics": cell[1],
@@ -154,7 +160,8 @@ def main() -> None:
             by_cell.setdefault(cell, []).append((p["r2_v"], train))
         print(f"{portable_path(run)}: r2_v {p['r2_v']:.3f}, score {train:.2f}", flush=True)
     if not table:
-        raise UsageError(f"none of the {len(runs)} finished runs can be probed: their checkpoints are gone")
+        raise UsageError(f"none of the {len(runs)} finished runs could be probed: {len(gone)} have no"
+                         f" checkpoints left, {len(failed)} failed")
     cells = [(np.array([a for a, _ in v]), np.array([b for _, b in v])) for v in by_cell.values()]
     result = rank_correlations(cells)
     with open(args.out / "runs.csv", "w", newline="") as f:
@@ -176,6 +183,9 @@ def main() -> None:
     if gone:
         text += (f"\nNot probed: {len(gone)} finished runs whose checkpoints were gone before a probe:\n\n"
                  + "".join(f"- `{g}`\n" for g in gone))
+    if failed:
+        text += (f"\nProbe failed: {len(failed)} runs (rerun the study to try them again):\n\n"
+                 + "".join(f"- `{r}`: {why}\n" for r, why in failed))
     (args.out / "summary.md").write_text(text)
     print(text)
 

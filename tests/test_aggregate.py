@@ -193,6 +193,18 @@ def test_pairs_by_a_config_key_across_several_folders(tmp_path):
                       (["--paired", "=false:true"], "bad --paired")]:
         p = nsrl("aggregate", tmp_path / "paper", tmp_path / "grid", *args, check=False)
         assert p.returncode == 2 and msg in p.stderr and len(p.stderr.splitlines()) == 1, p.stderr
+    # As a table, each row shows every setting any row of its pair has: sac's rows (no tde.paper)
+    # beside tde-ogd's two, by uncertainty.
+    from nsrl.experiments.aggregate import format_paired_tables
+
+    for seed in range(3):
+        fake_run(tmp_path / "low" / f"sac-s{seed}", "sac", seed, [-9, 1.0, 1.0], uncertainty="low")
+    res = aggregate([tmp_path / "grid", tmp_path / "low", tmp_path / "paper"],
+                    paired=("env.uncertainty", "low", "high"))
+    lines = format_paired_tables(res).splitlines()
+    assert lines[2].startswith("| agent | tde.paper | seeds | env.uncertainty=high - env.uncertainty=low")
+    firsts = sorted(line.split(" | ")[:2] for line in lines[4:])
+    assert firsts == [["| sac", "-"], ["| tde-ogd", "False"], ["| tde-ogd", "True"]]
 
 
 def test_seeds_pick_runs_and_pairs_print_as_tables_with_a_verdict(tmp_path):

@@ -41,8 +41,10 @@ def repo(tmp_path: Path) -> Path:
     return root
 
 
-def _run(repo: Path, *args: str, **env: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(["bash", REL, *args], cwd=repo, capture_output=True, text=True,
+def _run(repo: Path, *args: str, where: str = ".", **env: str) -> subprocess.CompletedProcess[str]:
+    """The script run from ``where`` (a folder of the repository), as a user would type it there."""
+    script = os.path.relpath(repo / REL, repo / where)
+    return subprocess.run(["bash", script, *args], cwd=repo / where, capture_output=True, text=True,
                           env={**os.environ, **env}, timeout=60)
 
 
@@ -127,7 +129,9 @@ def test_probe_passes_the_existing_panels_and_stage_adds_the_probes(repo: Path, 
     fake = tmp_path / "fake-python"  # writes what a pass of the study would, and its arguments
     fake.write_text('#!/usr/bin/env bash\n'
                     'out="${@: -1}"; mkdir -p "$out"\n'
-                    'echo "$OMP_NUM_THREADS $PYTHONPATH $*" > "$out/probes.jsonl"\n')
+                    'echo "$OMP_NUM_THREADS $PYTHONPATH $*" > "$out/args"\n'
+                    'echo \'{"run": "a", "episodes": 100}\' > "$out/probes.jsonl"\n'
+                    'echo \'{"run": "a", "episodes": 50}\' >> "$out/probes.jsonl"\n')  # one run twice
     fake.chmod(0o755)
     assert _run(repo, "probe", PYTHON=str(fake)).stdout.strip() == "campaign.sh: no runs to probe yet"
     ended = _run_folder(repo, "nav2d", "agent-tde-ogd_seed-100", "end")
@@ -135,18 +139,20 @@ def test_probe_passes_the_existing_panels_and_stage_adds_the_probes(repo: Path, 
     (repo / "results" / "paper" / "full" / "runs" / "drone" / "configs").mkdir(parents=True)  # no run
     waiting = "campaign.sh: no ended tde-ogd run waits for its probe"
     assert _run(repo, "probe", PYTHON=str(fake)).stdout.strip() == waiting  # no checkpoints: no probe
+    _checkpoint(_run_folder(repo, "nav2d_paper_tde", "agent-tde-ogd_seed-100", "end"))  # not a panel
+    assert _run(repo, "probe", PYTHON=str(fake)).stdout.strip() == waiting
     _checkpoint(ended)
     out = _run(repo, "probe", PYTHON=str(fake))
     assert out.returncode == 0, out.stderr
     probes = repo / "results" / "studies" / "inference_vs_return" / "full" / "probes.jsonl"
-    assert probes.read_text().strip() == (
+    assert (probes.parent / "args").read_text().strip() == (
         "1 ../campaign/src ../campaign/studies/inference_vs_return.py results/paper/full/runs/nav2d"
         " results/paper/full/runs/minitaur --agent tde-ogd --out results/studies/inference_vs_return/full")
     assert "probed runs: 1" in _run(repo, "status").stdout
     probes.write_text(f'{{"run": "{ended.relative_to(repo)}", "r2_v": 0.9}}\n')  # probed: no pass
     assert _run(repo, "probe", PYTHON=str(fake)).stdout.strip() == waiting
     staged = _run(repo, "stage").stdout
-    assert "staged 1 finished runs" in staged and "staged the on-policy probes" in staged
+    assert "staged 2 finished runs" in staged and "staged the on-policy probes" in staged
     assert "results/studies/inference_vs_return/full/probes.jsonl" in _git(
         repo, "diff", "--cached", "--name-only").split()
 
@@ -168,7 +174,8 @@ def test_start_runs_each_lane_from_a_clean_worktree_of_main(repo: Path, tmp_path
     env = {"PY": str(fake), "CALLS": str(calls), "HOLD": str(hold), "PYTHON": str(probe),
            "PROBE_EVERY": "1"}
     try:
-        out = _run(repo, "start", "all", "fig4,fig5", "fig8@sac,oracle", **env)
+        # started from the script's own folder: lane p still finds the script (and the repository)
+        out = _run(repo, "start", "all", "fig4,fig5", "fig8@sac,oracle", where=str(Path(REL).parent), **env)
         assert out.returncode == 0, out.stderr
         assert "lane p: the on-policy probes of ended tde-ogd runs, every 1 s" in out.stdout
         tree = repo.parent / "campaign"

@@ -214,3 +214,16 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(monkeypatch, capsys):
     monkeypatch.setitem(cli.COMMANDS, "envs", gone)
     assert main(["envs"]) == 141
     assert capsys.readouterr().err == ""
+
+
+def test_a_pipe_closed_before_the_output_ends_quietly():
+    """A real pipe whose reader is gone before the first write (``nsrl envs | true``)."""
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-m", "nsrl.cli", "envs"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 141
+    assert "Traceback" not in err and "Exception ignored" not in err, err

@@ -196,7 +196,13 @@ def test_inference_vs_return_probes_each_run_once(tmp_path):
     assert len((out / "probes.jsonl").read_text().splitlines()) == 2
     p = study_in_process("studies/inference_vs_return.py", tmp_path / "runs", "--agent", "tde",
                          "--episodes", 3, "--out", out)  # other episodes: no cached probe fits
-    assert p.returncode == 2 and "none of the 3 finished runs can be probed" in p.stderr
+    assert p.returncode == 2 and "none of the 3 finished runs could be probed: 3 have no" in p.stderr
+    # A run whose probe fails (here a checkpoint that is not one) is said and named; the rest count.
+    (tmp_path / "runs" / "tde-2" / "checkpoints").mkdir()
+    (tmp_path / "runs" / "tde-2" / "checkpoints" / "step_0000000200.pt").write_bytes(b"not a checkpoint")
+    p = study_in_process("studies/inference_vs_return.py", *args)
+    assert p.returncode == 0 and "tde-2: probe failed: " in p.stderr
+    assert "2 runs in 1 cells" in p.stdout and "Probe failed: 1 runs" in p.stdout
 
 
 def main_refuses_other_agents(root, out) -> bool:

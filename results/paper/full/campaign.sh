@@ -21,6 +21,7 @@
 # machine); the probes go to PROBES, which stage adds. Lane p ends after one more pass when
 # lanes a and b have ended. PYTHON overrides the interpreter (.venv/bin/python).
 set -euo pipefail
+SELF="$(cd "$(dirname "$0")" && pwd)/$(basename "$0")"  # lane p reruns this script from the top
 cd "$(git rev-parse --show-toplevel)"
 OUT=results/paper/full
 TREE=../campaign
@@ -120,7 +121,7 @@ start)
     echo "campaign.sh: lane $lane: ${figs[*]} (agents: $these, $workers at a time) at" \
       "$(git -C "$TREE" rev-parse --short HEAD)"
   done
-  setsid nohup bash "$0" probe-loop >> "$LOGS/lane-p.log" 2>&1 < /dev/null &
+  setsid nohup bash "$SELF" probe-loop >> "$LOGS/lane-p.log" 2>&1 < /dev/null &
   echo $! > "$LOGS/lane-p.pgid"
   echo "campaign.sh: lane p: the on-policy probes of ended tde-ogd runs, every $PROBE_EVERY s"
   ;;
@@ -129,7 +130,7 @@ probe)
   if [ "${#roots[@]}" = 0 ]; then echo "campaign.sh: no runs to probe yet"; exit 0; fi
   # Python only when an ended tde-ogd run with its checkpoints has no probe yet (a pass is cheap)
   todo=0
-  for d in "$OUT"/runs/*/agent-tde-ogd_*; do
+  for d in $(for r in "${roots[@]}"; do compgen -G "$r/agent-tde-ogd_*" || true; done); do
     if ended "$d" && compgen -G "$d/checkpoints/step_*.pt" > /dev/null &&
       ! grep -qF "\"run\": \"$d\"" "$PROBES/probes.jsonl" 2> /dev/null; then
       todo=$((todo + 1))
@@ -140,7 +141,7 @@ probe)
     "${roots[@]}" --agent tde-ogd --out "$PROBES"
   ;;
 probe-loop)  # lane p (start runs it): a pass every PROBE_EVERY s, and a last one once a and b end
-  pass() { echo "$(date -u +%FT%TZ) probe pass"; bash "$0" probe 2>&1 | tail -n 3 || true; }
+  pass() { echo "$(date -u +%FT%TZ) probe pass"; bash "$SELF" probe 2>&1 | tail -n 3 || true; }
   while :; do
     pass
     sleep "$PROBE_EVERY"
@@ -161,7 +162,8 @@ status)
   n=0
   for d in "$OUT"/runs/*/agent-*; do ended "$d" && n=$((n + 1)); done
   echo "finished runs: $n"
-  [ -f "$PROBES/probes.jsonl" ] && echo "probed runs: $(grep -c . "$PROBES/probes.jsonl")"
+  [ -f "$PROBES/probes.jsonl" ] &&
+    echo "probed runs: $(grep -o '"run": "[^"]*"' "$PROBES/probes.jsonl" | sort -u | grep -c .)"
   true
   ;;
 stage)

@@ -330,7 +330,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         args.argv = list(sys.argv[1:] if argv is None else argv)  # as called, for provenance
-        return COMMANDS[args.command](args)
+        code = COMMANDS[args.command](args)
+        sys.stdout.flush()  # here, so that a reader gone before the last write is caught below
+        return code
     except UsageError as e:
         print(f"nsrl: error: {e}", file=sys.stderr)
         return 2

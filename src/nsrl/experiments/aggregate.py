@@ -149,9 +149,9 @@ def aggregate(root: Path | list[Path], window: tuple[int, int] | None = None,
             runs.append(r)
     configs = {r: agent_config(tomllib.loads((r / "config.toml").read_text())) for r in runs}
     if seeds is not None:
-        chosen = {r: c for r, c in configs.items() if c.get("train.seed") in set(seeds)}
+        chosen = {r: c for r, c in configs.items() if c.get("train.seed", 0) in set(seeds)}
         if not chosen:
-            here = sorted({c.get("train.seed") for c in configs.values()}, key=str)
+            here = sorted({int(c.get("train.seed", 0)) for c in configs.values()})
             raise UsageError(f"no runs of seeds {sorted(seeds)} under {', '.join(map(str, roots))};"
                              f" the seeds here: {', '.join(map(str, here))}")
         runs, configs = [r for r in runs if r in chosen], chosen
@@ -408,7 +408,10 @@ def format_paired_tables(result: dict[str, Any]) -> str:
     out = []
     for rows in tables.values():
         b, a = pair_names(rows[0])
-        cells = [k for k in rows[0] if k not in ("a", "b", "n", "seeds", "runs", "key", "train", "eval")]
+        # every row's settings, in the order they first appear (a side's own keys, say tde.paper
+        # (B), are in some rows only; a row without one shows "-")
+        cells = list(dict.fromkeys(k for row in rows for k in row
+                                   if k not in ("a", "b", "n", "seeds", "runs", "key", "train", "eval")))
         head = [*cells, "seeds", f"{b} - {a} (train) [paired 95% CI]", f"seeds with {b} ahead",
                 "P(improvement)", "eval [paired 95% CI]", "verdict"]
         lines = [f"{b} - {a}, paired by seed:", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -418,7 +421,7 @@ def format_paired_tables(result: dict[str, Any]) -> str:
             seeds = row["seeds"]
             span = (f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1))
                     else ",".join(map(str, seeds)))
-            vals = [str(row.get(k)) for k in cells]
+            vals = [str(row[k]) if k in row else "-" for k in cells]
             vals += [f"{span} ({row['n']})", diff(t), f"{ahead} of {len(t['diffs'])}",
                      f"{t['prob_improvement']:.2f}", diff(row["eval"]), verdict(row)]
             lines.append("| " + " | ".join(vals) + " |")
