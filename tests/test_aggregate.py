@@ -210,30 +210,32 @@ def test_pairs_by_a_config_key_across_several_folders(tmp_path):
 def test_seeds_pick_runs_and_pairs_print_as_tables_with_a_verdict(tmp_path):
     from nsrl.experiments.aggregate import format_paired_tables, verdict
 
-    for seed, (a, b, c) in enumerate([(1.0, 3.0, 1.5), (2.0, 3.0, 1.0), (0.0, 4.0, 0.5), (1.0, 5.0, 1.0)]):
+    for seed, (a, b, c) in enumerate([(1.0, 3.0, 1.5), (2.0, 3.0, 1.0), (0.0, 4.0, 0.5), (1.0, 5.0, 1.0),
+                                            (1.0, 2.0, 1.0)]):
         fake_run(tmp_path / f"sac-s{seed}", "sac", seed, [-9, a, a])
         fake_run(tmp_path / f"oracle-s{seed}", "oracle", seed, [-9, b, b])
         fake_run(tmp_path / f"lilac-s{seed}", "lilac", seed, [-9, c, c])
     held = aggregate(tmp_path, paired=("sac", "oracle"), seeds=[2, 3])
     assert {g["agent"]: g["seeds"] for g in held["groups"]} == {a: [2, 3] for a in ("sac", "oracle", "lilac")}
     assert held["paired"][0]["train"]["diffs"] == pytest.approx([4.0, 4.0])
-    with pytest.raises(UsageError, match=r"no runs of seeds \[7\] under .*; the seeds here: 0, 1, 2, 3"):
+    with pytest.raises(UsageError, match=r"no runs of seeds \[7\] under .*; the seeds here: 0, 1, 2, 3, 4"):
         aggregate(tmp_path, seeds=[7])
     res = aggregate(tmp_path, paired=[("sac", "oracle"), ("sac", "lilac")])
     ahead, level = res["paired"]
-    assert verdict(ahead) == "oracle ahead (interval above 0)"  # +2, +1, +4, +4
-    assert verdict(level) == "not told apart (interval holds 0)"  # +0.5, -1, +0.5, 0
+    assert verdict(ahead) == "oracle ahead (interval above 0)"  # +2, +1, +4, +4, +1
+    assert verdict(level) == "not told apart (interval holds 0)"  # +0.5, -1, +0.5, 0, 0
     flipped = aggregate(tmp_path, paired=("oracle", "sac"))["paired"][0]
     assert verdict(flipped) == "oracle ahead (interval below 0)"
     assert verdict(aggregate(tmp_path, paired=("sac", "oracle"), seeds=[0])["paired"][0]) == "too few seeds"
+    assert verdict(held["paired"][0]) == "oracle ahead (interval above 0); a first look at 2 seeds"
     text = format_paired_tables(res)
     first, second = text.split("\n\n| ")[0], text.split("lilac - sac, paired by seed:")[1]
     assert first == "oracle - sac, paired by seed:"
     lo, hi = ahead["train"]["ci95"]
     p_imp = ahead["train"]["prob_improvement"]
-    assert (f"| 0-3 (4) | +2.75 [{lo:+.2f}, {hi:+.2f}] | 4 of 4 | {p_imp:.2f} | +2.75 [" in text
+    assert (f"| 0-4 (5) | +2.40 [{lo:+.2f}, {hi:+.2f}] | 5 of 5 | {p_imp:.2f} | +2.40 [" in text
             and "| oracle ahead (interval above 0) |" in text)
-    assert "| 0-3 (4) | +0.00 [" in second and "| 2 of 4 |" in second
+    assert "| 0-4 (5) | +0.00 [" in second and "| 2 of 5 |" in second
     out = nsrl("aggregate", tmp_path, "--paired", "sac:oracle", "--paired-table", "--seeds", "1,3").stdout
     assert out.startswith("oracle - sac, paired by seed:")
     assert "| 1,3 (2) | +2.50 [+1.00, +4.00] | 2 of 2 |" in out

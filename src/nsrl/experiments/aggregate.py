@@ -379,17 +379,25 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+FIRST_LOOK = 5
+"""Below this many paired seeds a verdict is marked a first look: a bootstrap over 2-4 seeds has
+few distinct resamples, and its interval is little more than the range of the differences."""
+
+
 def verdict(row: dict[str, Any], metric: str = "train") -> str:
-    """What the paired 95% interval of a pair's row says: which side is ahead, or neither."""
+    """What the paired 95% interval of a pair's row says: which side is ahead, or neither (marked
+    a first look below :data:`FIRST_LOOK` seeds)."""
     lo, hi = row[metric]["ci95"]
     if math.isnan(lo) or math.isnan(hi):
         return "too few seeds"
     b, a = pair_names(row)
     if lo > 0:
-        return f"{b} ahead (interval above 0)"
-    if hi < 0:
-        return f"{a} ahead (interval below 0)"
-    return "not told apart (interval holds 0)"
+        said = f"{b} ahead (interval above 0)"
+    elif hi < 0:
+        said = f"{a} ahead (interval below 0)"
+    else:
+        said = "not told apart (interval holds 0)"
+    return said if row["n"] >= FIRST_LOOK else f"{said}; a first look at {row['n']} seeds"
 
 
 def format_paired_tables(result: dict[str, Any]) -> str:
