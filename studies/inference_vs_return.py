@@ -97,11 +97,16 @@ def runs_of(roots: list[Path], agents: list[str]) -> list[tuple[Path, Any]]:
     return found
 
 
+def is_cached(run: Path, cache: dict[str, dict[str, Any]], episodes: int) -> bool:
+    """Whether ``cache`` holds the run's probe over ``episodes`` episodes."""
+    return cache.get(portable_path(run), {}).get("episodes") == episodes
+
+
 def probe_cached(run: Path, cache: dict[str, dict[str, Any]], path: Path, episodes: int) -> dict[str, Any]:
     from nsrl.experiments.probes import onpolicy_probe
 
     key = portable_path(run)
-    if key in cache and cache[key]["episodes"] == episodes:
+    if is_cached(run, cache, episodes):
         return cache[key]
     result = {"run": key, **onpolicy_probe(run, episodes)}
     with open(path, "a") as f:
@@ -142,8 +147,7 @@ def main() -> None:
                 cache[d["run"]] = d
     table, by_cell, gone, failed = [], {}, [], []
     for run, cfg in runs:
-        cached = cache.get(portable_path(run), {}).get("episodes") == args.episodes
-        if not cached and RunFolder(run).latest_step() is None:
+        if not is_cached(run, cache, args.episodes) and RunFolder(run).latest_step() is None:
             gone.append(portable_path(run))  # finished, checkpoints deleted, never probed
             continue
         try:

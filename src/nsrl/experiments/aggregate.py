@@ -219,10 +219,13 @@ def pair_names(row: dict[str, Any]) -> tuple[str, str]:
             else (f"{row['key']}={row['b']}", f"{row['key']}={row['a']}"))
 
 
+PAIR_FIELDS = ("a", "b", "n", "seeds", "runs", "key", "train", "eval")
+"""A pair's row's own fields; its other keys are the settings the row holds fixed."""
+
+
 def pair_cell(row: dict[str, Any]) -> str:
     """The settings a pair's row holds fixed, as ``key=value, ...``."""
-    return ", ".join(f"{k}={v}" for k, v in row.items()
-                     if k not in ("a", "b", "n", "seeds", "runs", "key", "train", "eval"))
+    return ", ".join(f"{k}={v}" for k, v in row.items() if k not in PAIR_FIELDS)
 
 
 def shown(v: Any) -> str:
@@ -418,8 +421,7 @@ def format_paired_tables(result: dict[str, Any]) -> str:
         b, a = pair_names(rows[0])
         # every row's settings, in the order they first appear (a side's own keys, say tde.paper
         # (B), are in some rows only; a row without one shows "-")
-        cells = list(dict.fromkeys(k for row in rows for k in row
-                                   if k not in ("a", "b", "n", "seeds", "runs", "key", "train", "eval")))
+        cells = list(dict.fromkeys(k for row in rows for k in row if k not in PAIR_FIELDS))
         head = [*cells, "seeds", f"{b} - {a} (train) [paired 95% CI]", f"seeds with {b} ahead",
                 "P(improvement)", "eval [paired 95% CI]", "verdict"]
         lines = [f"{b} - {a}, paired by seed:", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
