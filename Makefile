@@ -56,6 +56,7 @@ bench: $(STAMP) bench-setup
 	$(BIN)/python benchmarks/packs.py
 	$(BIN)/python benchmarks/packs.py --envs nav2d --agent tde-ogd --packs 2 5 --set tde.fit.gan_steps=100 tde.fit.ae_steps=500 tde.fit.transitions=500 "tde.refit_at=[1500]"
 	$(BIN)/python benchmarks/ensemble_fit.py
+	$(BIN)/python benchmarks/cyclegan_pairs.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

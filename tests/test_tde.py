@@ -20,10 +20,14 @@ from nsrl.cli.tde import add_tde_commands, run_tde_command
 from nsrl.envs import HiddenParam, NonStationary, make_env
 from nsrl.errors import OneLineParser, UsageError
 from nsrl.experiments.config import RunConfig, from_dict
+from nsrl.nn import mlp
+from nsrl.optim.flat import FlatAdam
 from nsrl.tde import TDEConfig, TDEModel, collect_task_data, fit_tde, probe
+from nsrl.tde.cyclegan import train_cyclegans
 from nsrl.tde.data import TaskSwitcher
 from nsrl.tde.filter import VFilter
 from nsrl.tde.fit import choose_pairs, config_from_dict, new_model
+from nsrl.tde.loss_log import LossLog
 from nsrl.tde.losses import (
     AEWeights,
     ae_loss,
@@ -38,7 +42,7 @@ from nsrl.tde.losses import (
     swap_loss,
     variance_floor,
 )
-from nsrl.tde.networks import Decoder, Discriminator, Encoder, Generator, Normalizer
+from nsrl.tde.networks import Decoder, Discriminator, Encoder, Generator, Normalizer, StackedMLP
 from nsrl.tde.probe import crossfit_knn, crossfit_predictions, ols_r2, r2_score, task_bootstrap_r2
 from nsrl.tde.quality import fit_quality, task_share
 
@@ -688,3 +692,93 @@ def test_the_weakest_axis_share_flags_a_code_that_folded_two_hidden_directions_o
     # Only the leading axes count: a third, unused dimension of v does not sink a good code.
     wide = np.concatenate([good, 0.1 * rng.normal(size=(40, 100, 1))], axis=-1)
     assert weakest_axis_share(wide, axes=2) > 0.9 > weakest_axis_share(wide)
+
+
+# -- the CycleGANs of a fit's pairs, trained side by side ---------------------------------------------
+@pytest.fixture
+def one_thread():
+    """Stacked == one at a time, bit for bit, holds at one torch thread (what runs use)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.mark.usefixtures("one_thread")
+@pytest.mark.parametrize("out", [5, 1])  # one output: F.linear's matrix-vector path
+def test_stacked_mlp_gives_each_networks_own_bits(out: int) -> None:
+    torch.manual_seed(0)
+    nets = [mlp(9, out, (32, 16)) for _ in range(4)]
+    stacked = StackedMLP(nets)
+    x_KBI, g_KBO = torch.randn(4, 24, 9, requires_grad=True), torch.randn(4, 24, out)
+    y = stacked(x_KBI)
+    y.backward(g_KBO)
+    for k, net in enumerate(nets):
+        x = x_KBI[k].detach().clone().requires_grad_()
+        y_k = net(x)
+        y_k.backward(g_KBO[k])
+        assert torch.equal(y[k], y_k)
+        assert torch.equal(x_KBI.grad[k], x.grad)
+        grads = [p.grad for lin in net if isinstance(lin, nn.Linear) for p in (lin.weight, lin.bias)]
+        mine = [p.grad[k] for pair in zip(stacked.weights, stacked.biases, strict=True) for p in pair]
+        assert all(torch.equal(a, b) for a, b in zip(grads, mine, strict=True))
+    with pytest.raises(ValueError, match="one shape"):
+        StackedMLP([mlp(9, 2, (8,)), mlp(9, 2, (4,))])
+
+
+def _one_pair_plainly(x_i: torch.Tensor, x_j: torch.Tensor, keep: int, cfg: TDEConfig,
+                      rng: np.random.Generator) -> tuple[list[torch.Tensor], list[float]]:
+    """Algorithm 1 step (1) for one pair written plainly (nn.Linear networks, every gradient): the
+    reference the stacked training must reproduce."""
+    dim = x_i.shape[1]
+    g_ij, g_ji = Generator(dim, keep, cfg.gen_layers), Generator(dim, keep, cfg.gen_layers)
+    d_i, d_j = Discriminator(dim, cfg.disc_layers), Discriminator(dim, cfg.disc_layers)
+    opt_g = FlatAdam([*g_ij.parameters(), *g_ji.parameters()], lr=cfg.gan_lr, betas=(cfg.gan_beta1, 0.999))
+    opt_d = FlatAdam([*d_i.parameters(), *d_j.parameters()], lr=cfg.gan_lr, betas=(cfg.gan_beta1, 0.999))
+    losses = []
+    for _ in range(cfg.gan_steps):
+        bi = x_i[torch.from_numpy(rng.integers(0, len(x_i), size=cfg.batch_size))]
+        bj = x_j[torch.from_numpy(rng.integers(0, len(x_j), size=cfg.batch_size))]
+        fake_j, fake_i = g_ij(bi), g_ji(bj)
+        adv = gan_g_loss(d_j, fake_j, cfg.gan_loss) + gan_g_loss(d_i, fake_i, cfg.gan_loss)
+        con = cycle_loss(g_ij, g_ji, bi, bj)
+        opt_g.zero_grad()
+        (adv + cfg.lambda_con * con).backward()
+        opt_g.step()
+        d_loss = gan_d_loss(d_j, bj, fake_j, cfg.gan_loss) + gan_d_loss(d_i, bi, fake_i, cfg.gan_loss)
+        opt_d.zero_grad()
+        d_loss.backward()
+        opt_d.step()
+        losses += [float(adv.detach()), float(con.detach()), float(d_loss.detach())]
+    return [p.detach().clone() for p in [*g_ij.parameters(), *g_ji.parameters()]], losses
+
+
+@pytest.mark.usefixtures("one_thread")
+@pytest.mark.parametrize("gan_loss", ["lsgan", "bce"])
+def test_cyclegans_side_by_side_are_the_pairs_trained_one_at_a_time(gan_loss: str) -> None:
+    cfg = TDEConfig(gan_steps=12, batch_size=16, gen_layers=(24, 24), disc_layers=(24, 24), log_every=5,
+                    gan_loss=gan_loss)
+    x_NMT, keep = torch.randn(4, 40, 11), 6
+    pairs = [(0, 1), (1, 2), (3, 0)]
+    torch.manual_seed(5)
+    rng = np.random.default_rng(7)
+    losses: dict[str, list[float]] = {}
+    logs = [LossLog(losses, "gan", cfg.log_every, tags={"pair": k}) for k in range(3)]
+    gens = train_cyclegans([(x_NMT[i], x_NMT[j]) for i, j in pairs], keep, cfg, rng, logs, lambda *a: None)
+    after = rng.integers(0, 2**31)
+    torch.manual_seed(5)
+    rng = np.random.default_rng(7)
+    plain = [_one_pair_plainly(x_NMT[i], x_NMT[j], keep, cfg, rng) for i, j in pairs]
+    assert rng.integers(0, 2**31) == after  # the same minibatch draws, in the same order
+    for (g_ij, g_ji), (weights, _) in zip(gens, plain, strict=True):
+        mine = [p.detach() for p in [*g_ij.parameters(), *g_ji.parameters()]]
+        assert all(torch.equal(a, b) for a, b in zip(mine, weights, strict=True))
+        assert not torch.equal(mine[-1], torch.zeros_like(mine[-1]))  # trained (a generator starts at 0)
+    # each pair's window averages, pair after pair, as one pair at a time logged them
+    expected: dict[str, list[float]] = {}
+    for k, (_, step_losses) in enumerate(plain):
+        log = LossLog(expected, "gan", cfg.log_every, tags={"pair": k})
+        for t in range(cfg.gan_steps):
+            log.add(dict(zip(("g_adv", "cycle", "d"), step_losses[3 * t: 3 * t + 3], strict=True)))
+        log.flush()
+    assert losses == expected

@@ -31,8 +31,15 @@ def rms_norm(x_BD: torch.Tensor, y_BD: torch.Tensor) -> torch.Tensor:
 
 # -- CycleGAN (eq. 10, 11) ------------------------------------------------------------------------
 def cycle_loss(g_ij: nn.Module, g_ji: nn.Module, x_i: torch.Tensor, x_j: torch.Tensor) -> torch.Tensor:
-    """Eq. 10: ``E_i |G_ji(G_ij(x)) - x|_1 + E_j |G_ij(G_ji(y)) - y|_1`` (element-mean L1)."""
-    return F.l1_loss(g_ji(g_ij(x_i)), x_i) + F.l1_loss(g_ij(g_ji(x_j)), x_j)
+    """Eq. 10: ``E_i |G_ji(G_ij(x)) - x|_1 + E_j |G_ij(G_ji(y)) - y|_1`` (element-mean L1).
+
+    The GAN losses reduce over a batch's last two axes (transitions ``(B, T)``; scores ``(B,)``), so
+    stacked networks on ``(K, B, T)`` get one loss per pair ``(K,)`` (``F.l1_loss``'s bits)."""
+    return _l1(g_ji(g_ij(x_i)), x_i) + _l1(g_ij(g_ji(x_j)), x_j)
+
+
+def _l1(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return (x - y).abs().mean(dim=(-2, -1))
 
 
 def gan_d_loss(
@@ -47,12 +54,14 @@ def gan_d_loss(
     """
     s_real, s_fake = d(real_BT), d(fake_BT.detach())
     if kind == "lsgan":
-        return 0.5 * ((s_real - 1).pow(2).mean() + s_fake.pow(2).mean())
+        return 0.5 * ((s_real - 1).pow(2).mean(-1) + s_fake.pow(2).mean(-1))
     if kind == "bce":
-        return F.binary_cross_entropy_with_logits(s_real, torch.ones_like(s_real)) + (
-            F.binary_cross_entropy_with_logits(s_fake, torch.zeros_like(s_fake))
-        )
+        return _bce(s_real, torch.ones_like(s_real)) + _bce(s_fake, torch.zeros_like(s_fake))
     raise ValueError(f"gan loss must be one of {GAN_LOSSES}, got {kind!r}")
+
+
+def _bce(score: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    return F.binary_cross_entropy_with_logits(score, target, reduction="none").mean(-1)
 
 
 def gan_g_loss(d: nn.Module, fake_BT: torch.Tensor, kind: str = "lsgan") -> torch.Tensor:
@@ -64,9 +73,9 @@ def gan_g_loss(d: nn.Module, fake_BT: torch.Tensor, kind: str = "lsgan") -> torc
     """
     s_fake = d(fake_BT)
     if kind == "lsgan":
-        return 0.5 * (s_fake - 1).pow(2).mean()
+        return 0.5 * (s_fake - 1).pow(2).mean(-1)
     if kind == "bce":
-        return F.binary_cross_entropy_with_logits(s_fake, torch.ones_like(s_fake))
+        return _bce(s_fake, torch.ones_like(s_fake))
     raise ValueError(f"gan loss must be one of {GAN_LOSSES}, got {kind!r}")
 
 

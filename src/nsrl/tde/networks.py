@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from nsrl.errors import UsageError
 from nsrl.nn import mlp
@@ -96,9 +97,13 @@ class Generator(nn.Module):
         nn.init.zeros_(last.bias)
 
     def forward(self, x_BT: torch.Tensor) -> torch.Tensor:
-        delta_BR = self.net(x_BT)
-        kept_BK, rest_BR = x_BT[:, : self.keep], x_BT[:, self.keep :]
-        return torch.cat([kept_BK, rest_BR + delta_BR], dim=-1)
+        return rewrite(x_BT, self.net(x_BT), self.keep)
+
+
+def rewrite(x_BT: torch.Tensor, delta_BR: torch.Tensor, keep: int) -> torch.Tensor:
+    """A generator's output: ``x``'s first ``keep`` entries as they are, the rest plus ``delta``
+    (any leading axes, e.g. the pairs of :class:`StackedGenerator`)."""
+    return torch.cat([x_BT[..., :keep], x_BT[..., keep:] + delta_BR], dim=-1)
 
 
 class Discriminator(nn.Module):
@@ -110,6 +115,96 @@ class Discriminator(nn.Module):
 
     def forward(self, x_BT: torch.Tensor) -> torch.Tensor:
         return self.net(x_BT).squeeze(-1)
+
+
+class _StackedLinear(torch.autograd.Function):
+    """K linear maps on ``(K, B, in)`` at once, bit for bit what ``F.linear`` gives each alone (one
+    thread): forward ``baddbmm`` on the weights' transposed view (``F.linear``'s ``addmm``),
+    except for one output, where ``F.linear`` takes its matrix-vector path and so does this (a loop
+    over K); backward the products ``F.linear``'s backward computes, batched."""
+
+    @staticmethod
+    def forward(ctx: Any, x_KBI: torch.Tensor, w_KOI: torch.Tensor, b_KO: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(x_KBI, w_KOI)
+        if w_KOI.shape[1] == 1:
+            return torch.stack([F.linear(x, w, b) for x, w, b in zip(x_KBI, w_KOI, b_KO, strict=True)])
+        return torch.baddbmm(b_KO.unsqueeze(1), x_KBI, w_KOI.transpose(1, 2))
+
+    @staticmethod
+    def backward(ctx: Any, g_KBO: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        x_KBI, w_KOI = ctx.saved_tensors
+        need_x, need_w, need_b = ctx.needs_input_grad
+        return (torch.bmm(g_KBO, w_KOI) if need_x else None,
+                torch.bmm(g_KBO.transpose(1, 2), x_KBI) if need_w else None,
+                g_KBO.sum(1) if need_b else None)
+
+
+class StackedMLP(nn.Module):
+    """K MLPs of one shape (:func:`nsrl.nn.mlp`) as one: each layer's K weights stacked on a first
+    axis and applied to ``(K, B, in)`` in one batched product, so the fixed cost of an op is paid
+    once for K networks (the CycleGANs of a fit's task pairs, trained side by side).
+
+    At one thread the outputs and gradients are those of the K networks evaluated one at a time,
+    bit for bit (``tests/test_tde.py``). Unlike :class:`nsrl.agents.networks.EnsembleMLP`, whose
+    weights are drawn in its own layout, it starts from existing ``nn.Linear`` layers and keeps
+    their ``(out, in)`` layout, which is what reproduces their bits; :meth:`copy_to` writes the
+    trained weights back into them.
+    """
+
+    def __init__(self, mlps: Sequence[nn.Sequential]) -> None:
+        super().__init__()
+        layers = [[m for m in seq if isinstance(m, nn.Linear)] for seq in mlps]
+        shapes = {tuple(tuple(lin.weight.shape) for lin in one) for one in layers}
+        if len(shapes) != 1:
+            raise ValueError("StackedMLP stacks networks of one shape")
+        depth = range(len(layers[0]))
+        self.weights = nn.ParameterList(
+            nn.Parameter(torch.stack([one[i].weight.detach() for one in layers])) for i in depth)
+        self.biases = nn.ParameterList(
+            nn.Parameter(torch.stack([one[i].bias.detach() for one in layers])) for i in depth)
+
+    def forward(self, x_KBI: torch.Tensor) -> torch.Tensor:
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x_KBI = _StackedLinear.apply(x_KBI, w, b)
+            if i < last:
+                x_KBI = torch.relu(x_KBI)
+        return x_KBI
+
+    @torch.no_grad()
+    def copy_to(self, k: int, seq: nn.Sequential) -> None:
+        """Network ``k``'s weights into ``seq`` (one of the networks it was stacked from)."""
+        linears = [m for m in seq if isinstance(m, nn.Linear)]
+        for lin, w, b in zip(linears, self.weights, self.biases, strict=True):
+            lin.weight.copy_(w[k])
+            lin.bias.copy_(b[k])
+
+
+class StackedGenerator(nn.Module):
+    """K :class:`Generator` s of one shape on ``(K, B, T)`` (:class:`StackedMLP`)."""
+
+    def __init__(self, gens: Sequence[Generator]) -> None:
+        super().__init__()
+        self.keep = gens[0].keep
+        self.net = StackedMLP([g.net for g in gens])
+
+    def forward(self, x_KBT: torch.Tensor) -> torch.Tensor:
+        return rewrite(x_KBT, self.net(x_KBT), self.keep)
+
+    def copy_to(self, gens: Sequence[Generator]) -> None:
+        for k, g in enumerate(gens):
+            self.net.copy_to(k, g.net)
+
+
+class StackedDiscriminator(nn.Module):
+    """K :class:`Discriminator` s of one shape: ``(K, B, T)`` -> scores ``(K, B)``."""
+
+    def __init__(self, discs: Sequence[Discriminator]) -> None:
+        super().__init__()
+        self.net = StackedMLP([d.net for d in discs])
+
+    def forward(self, x_KBT: torch.Tensor) -> torch.Tensor:
+        return self.net(x_KBT).squeeze(-1)
 
 
 class Encoder(nn.Module):
