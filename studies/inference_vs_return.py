@@ -67,7 +67,8 @@ def pooled_rho(cells: list[tuple[np.ndarray, np.ndarray]]) -> float:
 def rank_correlations(cells: list[tuple[np.ndarray, np.ndarray]], seed: int = 0, reps: int = stats.REPS
                       ) -> dict[str, Any]:
     """Pooled and within-cell rank correlation of ``(x, y)`` per cell, each with a 95% interval
-    from resampling every cell's runs on their own, ``reps`` times."""
+    from resampling every cell's runs on their own, ``reps`` times. Where no cell holds two runs
+    nothing can be resampled, and the interval is ``None`` (not a zero-width one)."""
     rng = np.random.default_rng(seed)
     draws: dict[str, list[float]] = {"pooled": [], "within": []}
     for _ in range(reps):
@@ -82,7 +83,8 @@ def rank_correlations(cells: list[tuple[np.ndarray, np.ndarray]], seed: int = 0,
     for name, point in (("pooled", pooled_rho(cells)), ("within", within_cell_rho(cells))):
         d = np.array(draws[name])
         d = d[~np.isnan(d)]
-        ci = [float(np.quantile(d, alpha)), float(np.quantile(d, 1 - alpha))] if len(d) else [np.nan] * 2
+        varies = any(len(c[0]) >= 2 for c in cells)
+        ci = [float(np.quantile(d, alpha)), float(np.quantile(d, 1 - alpha))] if len(d) and varies else None
         out[name] = {"rho": point, "ci95": ci}
     return out
 
@@ -175,6 +177,11 @@ def main() -> None:
 
     def line(name: str) -> str:
         r = result[name]
+        if np.isnan(r["rho"]):
+            return ("not defined yet (needs three runs)" if name == "pooled" else
+                    "not defined yet (needs a cell of two runs whose ranks differ)")
+        if r["ci95"] is None:
+            return f"{r['rho']:+.2f} (no interval yet: one run per cell, nothing to resample within a cell)"
         return f"{r['rho']:+.2f} [{r['ci95'][0]:+.2f}, {r['ci95'][1]:+.2f}]"
 
     text = (f"# Does better inference give more return? ({', '.join(agents)})\n\n"

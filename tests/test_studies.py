@@ -163,6 +163,11 @@ def test_inference_vs_return_ranks_within_cells_apart_from_the_cells_difficulty(
     noise = np.random.default_rng(0).normal(size=(2, 40))
     loose = ivr.rank_correlations([(noise[0], noise[1])], reps=200)
     assert loose["within"]["ci95"][0] < 0 < loose["within"]["ci95"][1]
+    # one run per cell: a rank correlation pooled over cells, but nothing to resample within a cell
+    ones = [(np.array([a]), np.array([b])) for a, b in [(1, 2), (2, 1), (3, 5)]]
+    single = ivr.rank_correlations(ones, reps=50)
+    assert single["pooled"]["rho"] == 0.5 and single["pooled"]["ci95"] is None
+    assert np.isnan(single["within"]["rho"]) and single["within"]["ci95"] is None
 
 
 def test_inference_vs_return_probes_each_run_once(tmp_path):
