@@ -572,13 +572,13 @@ def test_probe_scores_a_filter_and_a_changing_stream(toy_fit) -> None:
 
 
 @pytest.mark.parametrize("split", [True, False])
-def test_encoder_v_alone_equals_the_full_encoder(split: bool) -> None:
+def test_encoder_u_or_v_alone_equals_the_full_encoder(split: bool) -> None:
     from nsrl.tde.networks import Encoder
 
     torch.manual_seed(0)
     enc = Encoder(7, u_dim=3, v_dim=2, layers=(8,), split=split)
     x = torch.randn(5, 7)
-    assert torch.equal(enc.v(x), enc(x)[1])
+    assert torch.equal(enc.v(x), enc(x)[1]) and torch.equal(enc.u(x), enc(x)[0])
 
 
 def test_the_knn_probe_reads_a_bent_code_the_linear_probe_misses_out_of_fold() -> None:

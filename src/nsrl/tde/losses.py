@@ -162,7 +162,7 @@ def autoencoder_losses(
     terms = {"ae": ae_loss(dec, u_BU, v_BV, x_BT), "recon": recon_loss(dec, u_BU, x_BT)}
     total = w.w_ae * terms["ae"] + w.w_recon * terms["recon"]
     if w.w_sim > 0:
-        u2_BU, _ = enc(paired_BT)
+        u2_BU = enc.u(paired_BT)  # the trunk whose output is unused is not evaluated: the same bits
         terms["sim"] = sim_loss(u_BU, u2_BU) if w.sim_on == "u" else sim_loss_decoded(dec, u_BU, u2_BU)
         total = total + w.w_sim * terms["sim"]
     if w.w_var > 0:
@@ -170,6 +170,6 @@ def autoencoder_losses(
         total = total + w.w_var * terms["var"]
     if w.w_swap > 0:
         assert same_task_BT is not None, "the swap loss needs same-task partners"
-        terms["swap"] = swap_loss(dec, u_BU, enc(same_task_BT)[1], x_BT)
+        terms["swap"] = swap_loss(dec, u_BU, enc.v(same_task_BT), x_BT)
         total = total + w.w_swap * terms["swap"]
     return total, {k: float(v.detach()) for k, v in terms.items()}

@@ -230,6 +230,10 @@ class Encoder(nn.Module):
         out = self.net(x_BT)
         return out[:, : self.u_dim], out[:, self.u_dim :]
 
+    def u(self, x_BT: torch.Tensor) -> torch.Tensor:
+        """``forward(x)[0]``; with split trunks, without evaluating ``v``'s."""
+        return self.net_u(x_BT) if self.split else self(x_BT)[0]
+
     def v(self, x_BT: torch.Tensor) -> torch.Tensor:
         """``forward(x)[1]``; with split trunks, without evaluating ``u``'s."""
         return self.net_v(x_BT) if self.split else self(x_BT)[1]
