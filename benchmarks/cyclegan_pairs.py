@@ -1,7 +1,9 @@
-"""A fit's CycleGANs: K task pairs trained side by side (stacked networks, one batched product per
-layer, what ``nsrl tde fit`` does) against the same K pairs trained one after another.
+"""A fit's CycleGANs: K task pairs trained side by side (``train_cyclegans``: stacked networks,
+batched products where they keep the bits; what ``nsrl tde fit`` does) against the same K pairs
+trained one after another by the plain loop (``train_pair``: ``nn.Linear`` networks, as the code
+before stacking did).
 
-Both give the same bits at one thread (``tests/test_tde.py``); this measures the time. Random
+Both give the same bits (``tests/test_tde.py``); this measures the time. Random
 normalised transitions of Nav2D's size (observation 42, action 2: tau of 87, the generator
 rewrites 43), TDE's default networks and batch; rounds interleaved, medians printed.
 
@@ -21,18 +23,20 @@ import torch
 
 from nsrl import hardware
 from nsrl.tde.config import TDEConfig
-from nsrl.tde.cyclegan import train_cyclegans
+from nsrl.tde.cyclegan import train_cyclegans, train_pair
 from nsrl.tde.loss_log import LossLog
 
 
-def seconds(pairs_x: list[tuple[torch.Tensor, torch.Tensor]], keep: int, cfg: TDEConfig,
+def seconds(x_NMT: torch.Tensor, pairs: list[tuple[int, int]], keep: int, cfg: TDEConfig,
             together: bool) -> float:
     rng = np.random.default_rng(0)
-    groups = [pairs_x] if together else [[p] for p in pairs_x]
     t0 = time.perf_counter()
-    for group in groups:
-        logs = [LossLog({}, "gan", cfg.log_every) for _ in group]
-        train_cyclegans(group, keep, cfg, rng, logs, lambda *a: None)
+    if together:
+        logs = [LossLog({}, "gan", cfg.log_every) for _ in pairs]
+        train_cyclegans(x_NMT, pairs, keep, cfg, rng, logs, lambda *a: None)
+    else:
+        for i, j in pairs:
+            train_pair(x_NMT[i], x_NMT[j], keep, cfg, rng)
     return time.perf_counter() - t0
 
 
@@ -52,15 +56,16 @@ def main() -> None:
           f"generators rewrite {dim - keep} | networks {cfg.gen_layers}/{cfg.disc_layers}, "
           f"batch {cfg.batch_size} | "
           f"{args.steps} steps a pair, {args.rounds} rounds, medians")
-    print("| pairs | one at a time, ms per pair-step | side by side | speed-up |\n|---|---|---|---|")
+    print("| pairs | one at a time (train_pair), ms per pair-step | side by side (train_cyclegans) "
+          "| speed-up |\n|---|---|---|---|")
     for k in args.pairs:
         g = torch.Generator().manual_seed(k)
-        pairs_x = [(torch.randn(2000, dim, generator=g), torch.randn(2000, dim, generator=g))
-                   for _ in range(k)]
+        x_NMT = torch.randn(k + 1, 2000, dim, generator=g)
+        pairs = [(t, t + 1) for t in range(k)]
         alone, together = [], []
         for _ in range(args.rounds):
-            alone.append(seconds(pairs_x, keep, cfg, together=False))
-            together.append(seconds(pairs_x, keep, cfg, together=True))
+            alone.append(seconds(x_NMT, pairs, keep, cfg, together=False))
+            together.append(seconds(x_NMT, pairs, keep, cfg, together=True))
         a, b = statistics.median(alone), statistics.median(together)
         per = 1000 / (k * args.steps)
         print(f"| {k} | {a * per:.2f} | {b * per:.2f} | {a / b:.2f}x |", flush=True)

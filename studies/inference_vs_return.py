@@ -80,10 +80,10 @@ def rank_correlations(cells: list[tuple[np.ndarray, np.ndarray]], seed: int = 0,
         draws["within"].append(within_cell_rho(sample))
     alpha = (1 - stats.CONFIDENCE) / 2
     out: dict[str, Any] = {"runs": int(sum(len(c[0]) for c in cells)), "cells": len(cells)}
+    varies = any(len(c[0]) >= 2 for c in cells)
     for name, point in (("pooled", pooled_rho(cells)), ("within", within_cell_rho(cells))):
         d = np.array(draws[name])
         d = d[~np.isnan(d)]
-        varies = any(len(c[0]) >= 2 for c in cells)
         ci = [float(np.quantile(d, alpha)), float(np.quantile(d, 1 - alpha))] if len(d) and varies else None
         out[name] = {"rho": point, "ci95": ci}
     return out
@@ -178,10 +178,14 @@ def main() -> None:
     def line(name: str) -> str:
         r = result[name]
         if np.isnan(r["rho"]):
-            return ("not defined yet (needs three runs)" if name == "pooled" else
-                    "not defined yet (needs a cell of two runs whose ranks differ)")
+            if name == "pooled":
+                return "not defined (needs three runs whose r2_v and scores are not all tied)"
+            return "not defined (needs a cell of two runs whose ranks differ)"
         if r["ci95"] is None:
-            return f"{r['rho']:+.2f} (no interval yet: one run per cell, nothing to resample within a cell)"
+            one_each = not any(len(c[0]) >= 2 for c in cells)
+            why = ("one run per cell, nothing to resample within a cell" if one_each
+                   else "every resample is tied")
+            return f"{r['rho']:+.2f} (no interval: {why})"
         return f"{r['rho']:+.2f} [{r['ci95'][0]:+.2f}, {r['ci95'][1]:+.2f}]"
 
     text = (f"# Does better inference give more return? ({', '.join(agents)})\n\n"

@@ -15,15 +15,15 @@ import numpy as np
 import pytest
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from nsrl.cli.tde import add_tde_commands, run_tde_command
 from nsrl.envs import HiddenParam, NonStationary, make_env
 from nsrl.errors import OneLineParser, UsageError
 from nsrl.experiments.config import RunConfig, from_dict
 from nsrl.nn import mlp
-from nsrl.optim.flat import FlatAdam
 from nsrl.tde import TDEConfig, TDEModel, collect_task_data, fit_tde, probe
-from nsrl.tde.cyclegan import train_cyclegans
+from nsrl.tde.cyclegan import LOSS_NAMES, train_cyclegans, train_pair
 from nsrl.tde.data import TaskSwitcher
 from nsrl.tde.filter import VFilter
 from nsrl.tde.fit import choose_pairs, config_from_dict, new_model
@@ -705,80 +705,106 @@ def one_thread():
 
 
 @pytest.mark.usefixtures("one_thread")
-@pytest.mark.parametrize("out", [5, 1])  # one output: F.linear's matrix-vector path
-def test_stacked_mlp_gives_each_networks_own_bits(out: int) -> None:
+@pytest.mark.parametrize(("inp", "hidden", "out", "batch"), [
+    (9, (32, 16), 5, 24), (9, (32, 16), 1, 24),  # one output: F.linear's matrix-vector path
+    (87, (128, 128), 43, 128), (87, (128, 128), 1, 128),  # a fit's generators and discriminators
+    (7, (128, 128), 5, 37), (87, (17,), 1, 128), (5, (8,), 3, 1),  # where batched products can differ
+])
+def test_stacked_mlp_gives_each_networks_own_bits(inp: int, hidden: tuple[int, ...], out: int,
+                                                  batch: int) -> None:
     torch.manual_seed(0)
-    nets = [mlp(9, out, (32, 16)) for _ in range(4)]
+    nets = [mlp(inp, out, hidden) for _ in range(3)]
     stacked = StackedMLP(nets)
-    x_KBI, g_KBO = torch.randn(4, 24, 9, requires_grad=True), torch.randn(4, 24, out)
-    y = stacked(x_KBI)
-    y.backward(g_KBO)
-    for k, net in enumerate(nets):
-        x = x_KBI[k].detach().clone().requires_grad_()
-        y_k = net(x)
-        y_k.backward(g_KBO[k])
-        assert torch.equal(y[k], y_k)
-        assert torch.equal(x_KBI.grad[k], x.grad)
-        grads = [p.grad for lin in net if isinstance(lin, nn.Linear) for p in (lin.weight, lin.bias)]
-        mine = [p.grad[k] for pair in zip(stacked.weights, stacked.biases, strict=True) for p in pair]
-        assert all(torch.equal(a, b) for a, b in zip(grads, mine, strict=True))
+    for _ in range(2):  # a layout's first call compares batched and one by one, later ones use the verdict
+        x_KBI, g_KBO = torch.randn(3, batch, inp, requires_grad=True), torch.randn(3, batch, out)
+        stacked.zero_grad()
+        y = stacked(x_KBI)
+        y.backward(g_KBO)
+        for k, net in enumerate(nets):
+            net.zero_grad()
+            x = x_KBI[k].detach().clone().requires_grad_()
+            y_k = net(x)
+            y_k.backward(g_KBO[k])
+            assert torch.equal(y[k], y_k)
+            assert torch.equal(x_KBI.grad[k], x.grad)
+            grads = [p.grad for lin in net if isinstance(lin, nn.Linear) for p in (lin.weight, lin.bias)]
+            mine = [p.grad[k] for pair in zip(stacked.weights, stacked.biases, strict=True) for p in pair]
+            assert all(torch.equal(a, b) for a, b in zip(grads, mine, strict=True))
+
+
+def test_stacked_mlp_refuses_networks_it_would_stack_wrongly() -> None:
     with pytest.raises(ValueError, match="one shape"):
         StackedMLP([mlp(9, 2, (8,)), mlp(9, 2, (4,))])
-
-
-def _one_pair_plainly(x_i: torch.Tensor, x_j: torch.Tensor, keep: int, cfg: TDEConfig,
-                      rng: np.random.Generator) -> tuple[list[torch.Tensor], list[float]]:
-    """Algorithm 1 step (1) for one pair written plainly (nn.Linear networks, every gradient): the
-    reference the stacked training must reproduce."""
-    dim = x_i.shape[1]
-    g_ij, g_ji = Generator(dim, keep, cfg.gen_layers), Generator(dim, keep, cfg.gen_layers)
-    d_i, d_j = Discriminator(dim, cfg.disc_layers), Discriminator(dim, cfg.disc_layers)
-    opt_g = FlatAdam([*g_ij.parameters(), *g_ji.parameters()], lr=cfg.gan_lr, betas=(cfg.gan_beta1, 0.999))
-    opt_d = FlatAdam([*d_i.parameters(), *d_j.parameters()], lr=cfg.gan_lr, betas=(cfg.gan_beta1, 0.999))
-    losses = []
-    for _ in range(cfg.gan_steps):
-        bi = x_i[torch.from_numpy(rng.integers(0, len(x_i), size=cfg.batch_size))]
-        bj = x_j[torch.from_numpy(rng.integers(0, len(x_j), size=cfg.batch_size))]
-        fake_j, fake_i = g_ij(bi), g_ji(bj)
-        adv = gan_g_loss(d_j, fake_j, cfg.gan_loss) + gan_g_loss(d_i, fake_i, cfg.gan_loss)
-        con = cycle_loss(g_ij, g_ji, bi, bj)
-        opt_g.zero_grad()
-        (adv + cfg.lambda_con * con).backward()
-        opt_g.step()
-        d_loss = gan_d_loss(d_j, bj, fake_j, cfg.gan_loss) + gan_d_loss(d_i, bi, fake_i, cfg.gan_loss)
-        opt_d.zero_grad()
-        d_loss.backward()
-        opt_d.step()
-        losses += [float(adv.detach()), float(con.detach()), float(d_loss.detach())]
-    return [p.detach().clone() for p in [*g_ij.parameters(), *g_ji.parameters()]], losses
+    with pytest.raises(ValueError, match="ReLU between"):
+        StackedMLP([nn.Sequential(nn.Linear(3, 4), nn.Tanh(), nn.Linear(4, 1))])
+    with pytest.raises(ValueError, match="with bias"):
+        StackedMLP([nn.Sequential(nn.Linear(3, 1, bias=False))])
 
 
 @pytest.mark.usefixtures("one_thread")
-@pytest.mark.parametrize("gan_loss", ["lsgan", "bce"])
-def test_cyclegans_side_by_side_are_the_pairs_trained_one_at_a_time(gan_loss: str) -> None:
-    cfg = TDEConfig(gan_steps=12, batch_size=16, gen_layers=(24, 24), disc_layers=(24, 24), log_every=5,
-                    gan_loss=gan_loss)
-    x_NMT, keep = torch.randn(4, 40, 11), 6
+def test_cyclegan_losses_keep_the_bits_of_their_one_batch_formulas() -> None:
+    """The losses reduce over a batch's own axes, so that stacked pairs get one loss each; on one
+    batch they are the formulas they replaced (F.l1_loss, a plain mean, BCE's own reduction), bit
+    for bit, values and gradients: the fits made before stacking stand."""
+    torch.manual_seed(3)
+    a, x = torch.randn(128, 43, requires_grad=True), torch.randn(128, 43)
+    s = torch.randn(128, requires_grad=True)
+    ident = nn.Identity()
+    g1, g2 = nn.Linear(43, 43), nn.Linear(43, 43)
+    bce = F.binary_cross_entropy_with_logits
+    ones, zeros = torch.ones_like(s), torch.zeros_like(s)
+    cases = [
+        (lambda: cycle_loss(g1, g2, a, x), lambda: F.l1_loss(g2(g1(a)), a) + F.l1_loss(g1(g2(x)), x)),
+        (lambda: gan_g_loss(ident, s, "lsgan"), lambda: 0.5 * (s - 1).pow(2).mean()),
+        (lambda: gan_d_loss(ident, s, s, "lsgan"),
+         lambda: 0.5 * ((s - 1).pow(2).mean() + s.detach().pow(2).mean())),
+        (lambda: gan_g_loss(ident, s, "bce"), lambda: bce(s, ones)),
+        (lambda: gan_d_loss(ident, s, s, "bce"), lambda: bce(s, ones) + bce(s.detach(), zeros)),
+    ]
+    for new, old in cases:
+        grads = []
+        for f in (new, old):
+            a.grad = s.grad = None
+            value = f()
+            value.backward()
+            grads.append((value.detach(), None if a.grad is None else a.grad.clone(),
+                          None if s.grad is None else s.grad.clone()))
+        (v1, a1, s1), (v2, a2, s2) = grads
+        assert torch.equal(v1, v2)
+        assert (a1 is None and a2 is None) or torch.equal(a1, a2)
+        assert (s1 is None and s2 is None) or torch.equal(s1, s2)
+
+
+@pytest.mark.usefixtures("one_thread")
+@pytest.mark.parametrize(("gan_loss", "dim", "keep", "width", "batch", "steps"), [
+    ("lsgan", 11, 6, 24, 16, 12), ("bce", 11, 6, 24, 16, 12), ("lsgan", 11, 0, 24, 16, 6),
+    ("lsgan", 87, 44, 128, 128, 3),  # a Nav2D fit's shapes
+])
+def test_cyclegans_side_by_side_are_the_pairs_trained_one_at_a_time(
+        gan_loss: str, dim: int, keep: int, width: int, batch: int, steps: int) -> None:
+    cfg = TDEConfig(gan_steps=steps, batch_size=batch, gen_layers=(width, width), disc_layers=(width, width),
+                    log_every=5, gan_loss=gan_loss)
+    x_NMT = torch.randn(4, 150, dim)
     pairs = [(0, 1), (1, 2), (3, 0)]
     torch.manual_seed(5)
     rng = np.random.default_rng(7)
     losses: dict[str, list[float]] = {}
     logs = [LossLog(losses, "gan", cfg.log_every, tags={"pair": k}) for k in range(3)]
-    gens = train_cyclegans([(x_NMT[i], x_NMT[j]) for i, j in pairs], keep, cfg, rng, logs, lambda *a: None)
+    gens = train_cyclegans(x_NMT, pairs, keep, cfg, rng, logs, lambda *a: None)
     after = rng.integers(0, 2**31)
     torch.manual_seed(5)
     rng = np.random.default_rng(7)
-    plain = [_one_pair_plainly(x_NMT[i], x_NMT[j], keep, cfg, rng) for i, j in pairs]
+    plain = [train_pair(x_NMT[i], x_NMT[j], keep, cfg, rng) for i, j in pairs]
     assert rng.integers(0, 2**31) == after  # the same minibatch draws, in the same order
-    for (g_ij, g_ji), (weights, _) in zip(gens, plain, strict=True):
-        mine = [p.detach() for p in [*g_ij.parameters(), *g_ji.parameters()]]
-        assert all(torch.equal(a, b) for a, b in zip(mine, weights, strict=True))
+    for (g_ij, g_ji), (p_ij, p_ji, _) in zip(gens, plain, strict=True):
+        mine, theirs = [*g_ij.parameters(), *g_ji.parameters()], [*p_ij.parameters(), *p_ji.parameters()]
+        assert all(torch.equal(a, b) for a, b in zip(mine, theirs, strict=True))
         assert not torch.equal(mine[-1], torch.zeros_like(mine[-1]))  # trained (a generator starts at 0)
     # each pair's window averages, pair after pair, as one pair at a time logged them
     expected: dict[str, list[float]] = {}
-    for k, (_, step_losses) in enumerate(plain):
+    for k, (_, _, step_losses) in enumerate(plain):
         log = LossLog(expected, "gan", cfg.log_every, tags={"pair": k})
-        for t in range(cfg.gan_steps):
-            log.add(dict(zip(("g_adv", "cycle", "d"), step_losses[3 * t: 3 * t + 3], strict=True)))
+        for values in step_losses:
+            log.add(dict(zip(LOSS_NAMES, values, strict=True)))
         log.flush()
-    assert losses == expected
+    assert list(losses.items()) == list(expected.items())

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import torch
@@ -32,41 +32,43 @@ def choose_pairs(n_tasks: int, cfg: TDEConfig, rng: np.random.Generator) -> list
 
 
 def train_cyclegans(
-    pairs_x: list[tuple[torch.Tensor, torch.Tensor]], keep: int, cfg: TDEConfig, rng: np.random.Generator,
-    logs: list[LossLog], advance: Any,
+    x_NMT: torch.Tensor, pairs: list[tuple[int, int]], keep: int, cfg: TDEConfig, rng: np.random.Generator,
+    logs: list[LossLog], advance: Callable[[int, str], None],
 ) -> list[tuple[Generator, Generator]]:
-    """Algorithm 1 step (1) for K pairs, side by side: fresh ``G_ij, G_ji, D_i, D_j`` per pair
-    (normalised transitions ``(M, T)`` of tasks i and j; every task has the same M), trained
-    together as stacked networks (:class:`~nsrl.tde.networks.StackedMLP`).
+    """Algorithm 1 step (1) for every pair ``(i, j)`` of tasks of ``x_NMT`` (normalised
+    transitions), side by side: fresh ``G_ij, G_ji, D_i, D_j`` per pair, trained together as
+    stacked networks (:class:`~nsrl.tde.networks.StackedMLP`).
 
-    The pairs do not interact: at one thread each pair's networks, losses and minibatches are,
-    bit for bit, those of training the pairs one after another (each pair's networks drawn from
-    torch's generator and its minibatches from ``rng`` in the order one pair at a time would draw
-    them; ``tests/test_tde.py``). Pair k's window-averaged losses go to ``logs[k]``. On the 2-core
-    AMD host the 16 pairs of a fit take about a third of the time they took one at a time
-    (``docs/tde.md``, "Speed").
+    The pairs do not interact, and the result is, bit for bit, that of :func:`train_pair` on each
+    pair one after another: each pair's networks are drawn from torch's generator and its
+    minibatches from ``rng`` in the order one pair at a time draws them, and every product has
+    the bits of the one-pair product (``tests/test_tde.py``). Pair k's window-averaged losses go to
+    ``logs[k]``. On the 2-core AMD host a fit's 16 pairs train 1.67x faster than one at a time
+    (``benchmarks/cyclegan_pairs.py``; ``docs/tde.md``, "Speed").
     """
-    n_pairs, (m, dim), b, steps = len(pairs_x), pairs_x[0][0].shape, cfg.batch_size, cfg.gan_steps
+    k_pairs, m, b, steps = len(pairs), x_NMT.shape[1], cfg.batch_size, cfg.gan_steps
+    dim = x_NMT.shape[2]
     nets = [(Generator(dim, keep, cfg.gen_layers), Generator(dim, keep, cfg.gen_layers),
-             Discriminator(dim, cfg.disc_layers), Discriminator(dim, cfg.disc_layers)) for _ in pairs_x]
-    idx_i, idx_j = np.empty((2, n_pairs, steps, b), dtype=np.int64)
-    for k in range(n_pairs):
+             Discriminator(dim, cfg.disc_layers), Discriminator(dim, cfg.disc_layers)) for _ in pairs]
+    gens_ij, gens_ji, discs_i, discs_j = (list(n) for n in zip(*nets, strict=True))
+    idx_i, idx_j = np.empty((2, k_pairs, steps, b), dtype=np.int32)  # the draws as one pair at a time
+    for k in range(k_pairs):
         for t in range(steps):
             idx_i[k, t] = rng.integers(0, m, size=b)
             idx_j[k, t] = rng.integers(0, m, size=b)
-    x_i, x_j = torch.stack([x for x, _ in pairs_x]), torch.stack([y for _, y in pairs_x])
-    g_ij, g_ji = StackedGenerator([n[0] for n in nets]), StackedGenerator([n[1] for n in nets])
-    d_i, d_j = StackedDiscriminator([n[2] for n in nets]), StackedDiscriminator([n[3] for n in nets])
+    task_i = torch.tensor([i for i, _ in pairs]).unsqueeze(1)
+    task_j = torch.tensor([j for _, j in pairs]).unsqueeze(1)
+    g_ij, g_ji = StackedGenerator(gens_ij), StackedGenerator(gens_ji)
+    d_i, d_j = StackedDiscriminator(discs_i), StackedDiscriminator(discs_j)
     betas = (cfg.gan_beta1, 0.999)
     opt_g = FlatAdam([*g_ij.parameters(), *g_ji.parameters()], lr=cfg.gan_lr, betas=betas)
     opt_d = FlatAdam([*d_i.parameters(), *d_j.parameters()], lr=cfg.gan_lr, betas=betas)
     d_params = [*d_i.parameters(), *d_j.parameters()]
-    rows = torch.arange(n_pairs).unsqueeze(1)
     idx_i_t, idx_j_t = torch.from_numpy(idx_i), torch.from_numpy(idx_j)
     shown = LossLog({}, "gan", cfg.log_every)  # the pairs' mean, for the progress line only
-    values_T3K = []
+    values_T3K: list[torch.Tensor] = []
     for t in range(steps):
-        bi, bj = x_i[rows, idx_i_t[:, t]], x_j[rows, idx_j_t[:, t]]
+        bi, bj = x_NMT[task_i, idx_i_t[:, t].long()], x_NMT[task_j, idx_j_t[:, t].long()]  # (K, b, T)
         # generators: fool both discriminators, and map back to where they came from (eq. 10, 11);
         # the discriminators' gradients from this loss would be zeroed before their own step
         fake_j, fake_i = g_ij(bi), g_ji(bj)
@@ -87,17 +89,51 @@ def train_cyclegans(
         opt_d.step()
         values_3K = torch.stack([adv.detach(), con.detach(), d_loss.detach()])
         values_T3K.append(values_3K)
-        means = shown.add(dict(zip(("g_adv", "cycle", "d"), values_3K.mean(1).tolist(), strict=True)))
-        advance(n_pairs, fmt_means(means) if means else "")
+        means = shown.add(dict(zip(LOSS_NAMES, values_3K.mean(1).tolist(), strict=True)))
+        advance(k_pairs, fmt_means(means) if means else "")
     per_pair = torch.stack(values_T3K).permute(2, 0, 1).tolist()  # (K, T, 3)
     for log, values in zip(logs, per_pair, strict=True):
-        for adv_v, con_v, d_v in values:
-            log.add({"g_adv": adv_v, "cycle": con_v, "d": d_v})
+        for step_values in values:
+            log.add(dict(zip(LOSS_NAMES, step_values, strict=True)))
         log.flush()
-    gens = [(n[0], n[1]) for n in nets]
-    g_ij.copy_to([g for g, _ in gens])
-    g_ji.copy_to([g for _, g in gens])
-    return gens
+    g_ij.copy_to(gens_ij)
+    g_ji.copy_to(gens_ji)
+    return list(zip(gens_ij, gens_ji, strict=True))
+
+
+#: The CycleGAN's logged losses per step: the generators' adversarial loss, the cycle loss, the
+#: discriminators' loss.
+LOSS_NAMES = ("g_adv", "cycle", "d")
+
+
+def train_pair(
+    x_i: torch.Tensor, x_j: torch.Tensor, keep: int, cfg: TDEConfig, rng: np.random.Generator,
+) -> tuple[Generator, Generator, list[tuple[float, float, float]]]:
+    """Algorithm 1 step (1) for one pair, written plainly (``nn.Linear`` networks, one pair, every
+    gradient): the reference :func:`train_cyclegans` reproduces bit for bit, and the baseline of
+    ``benchmarks/cyclegan_pairs.py``. Returns the generators and each step's losses (:data:`LOSS_NAMES`)."""
+    dim = x_i.shape[1]
+    g_ij, g_ji = Generator(dim, keep, cfg.gen_layers), Generator(dim, keep, cfg.gen_layers)
+    d_i, d_j = Discriminator(dim, cfg.disc_layers), Discriminator(dim, cfg.disc_layers)
+    betas = (cfg.gan_beta1, 0.999)
+    opt_g = FlatAdam([*g_ij.parameters(), *g_ji.parameters()], lr=cfg.gan_lr, betas=betas)
+    opt_d = FlatAdam([*d_i.parameters(), *d_j.parameters()], lr=cfg.gan_lr, betas=betas)
+    losses = []
+    for _ in range(cfg.gan_steps):
+        bi = x_i[torch.from_numpy(rng.integers(0, x_i.shape[0], size=cfg.batch_size))]
+        bj = x_j[torch.from_numpy(rng.integers(0, x_j.shape[0], size=cfg.batch_size))]
+        fake_j, fake_i = g_ij(bi), g_ji(bj)
+        adv = gan_g_loss(d_j, fake_j, cfg.gan_loss) + gan_g_loss(d_i, fake_i, cfg.gan_loss)
+        con = cycle_loss(g_ij, g_ji, bi, bj)
+        opt_g.zero_grad()
+        (adv + cfg.lambda_con * con).backward()
+        opt_g.step()
+        d_loss = gan_d_loss(d_j, bj, fake_j, cfg.gan_loss) + gan_d_loss(d_i, bi, fake_i, cfg.gan_loss)
+        opt_d.zero_grad()
+        d_loss.backward()
+        opt_d.step()
+        losses.append((float(adv.detach()), float(con.detach()), float(d_loss.detach())))
+    return g_ij, g_ji, losses
 
 
 @torch.no_grad()
@@ -135,7 +171,7 @@ def paired_transitions(
     m = x_NMT.shape[1]
     logs = [LossLog(losses, "gan", cfg.log_every, tags={"pair": k}) for k in range(len(pairs))]
     with bars.task("tde cyclegan", len(pairs) * cfg.gan_steps, lines=10) as bar:
-        gens = train_cyclegans([(x_NMT[i], x_NMT[j]) for i, j in pairs], keep, cfg, rng, logs, bar.advance)
+        gens = train_cyclegans(x_NMT, pairs, keep, cfg, rng, logs, bar.advance)
     for (i, j), (g_ij, g_ji) in zip(pairs, gens, strict=True):
         real += [x_NMT[i], x_NMT[j]]
         paired += [_map_all(g_ij, x_NMT[i]), _map_all(g_ji, x_NMT[j])]

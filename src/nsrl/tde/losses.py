@@ -33,8 +33,10 @@ def rms_norm(x_BD: torch.Tensor, y_BD: torch.Tensor) -> torch.Tensor:
 def cycle_loss(g_ij: nn.Module, g_ji: nn.Module, x_i: torch.Tensor, x_j: torch.Tensor) -> torch.Tensor:
     """Eq. 10: ``E_i |G_ji(G_ij(x)) - x|_1 + E_j |G_ij(G_ji(y)) - y|_1`` (element-mean L1).
 
-    The GAN losses reduce over a batch's last two axes (transitions ``(B, T)``; scores ``(B,)``), so
-    stacked networks on ``(K, B, T)`` get one loss per pair ``(K,)`` (``F.l1_loss``'s bits)."""
+    The CycleGAN's losses reduce over a batch's own axes only (eq. 10 over the last two, of
+    transitions ``(B, T)``; eq. 11 over the last, of scores ``(B,)``), so stacked networks on
+    ``(K, B, T)`` get one loss per pair ``(K,)``; on one batch they are bit for bit ``F.l1_loss``,
+    a plain mean and BCE's own reduction (``tests/test_tde.py``)."""
     return _l1(g_ji(g_ij(x_i)), x_i) + _l1(g_ij(g_ji(x_j)), x_j)
 
 
