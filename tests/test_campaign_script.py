@@ -117,7 +117,8 @@ def test_stage_adds_only_runs_whose_last_record_is_end(repo: Path) -> None:
     staged = set(_git(repo, "diff", "--cached", "--name-only").split())
     rel = {str(p.relative_to(repo)) for p in (done, again)}
     assert staged == {f"{r}/{f}" for r in rel for f in ("provenance.jsonl", "metrics.csv")}
-    assert _run(repo, "status").stdout.strip().endswith("finished runs: 2")
+    status = _run(repo, "status").stdout
+    assert "finished runs: 2\n  drone: sac 1\n  nav2d: sac 1\n" in status  # per panel and agent
 
 
 def _checkpoint(run: Path) -> None:

@@ -62,6 +62,9 @@ panels() {
   esac
 }
 
+# The whole command is one { ...; exit; } block: bash reads it all before running it, so an edit
+# of this file while lane p's loop runs cannot feed that loop other lines when it ends.
+{
 case "${1:-}" in
 start)
   agents=${2:-sac,oracle}
@@ -160,8 +163,21 @@ status)
     fi
   done
   n=0
-  for d in "$OUT"/runs/*/agent-*; do ended "$d" && n=$((n + 1)); done
+  declare -A per=()  # ended runs per panel and agent: "nav2d sac" -> count
+  for d in "$OUT"/runs/*/agent-*; do
+    if ended "$d"; then
+      n=$((n + 1))
+      name=${d##*/agent-}
+      key="$(basename "$(dirname "$d")") ${name%%_*}"
+      per[$key]=$((${per[$key]:-0} + 1))
+    fi
+  done
   echo "finished runs: $n"
+  if [ "$n" -gt 0 ]; then
+    for key in "${!per[@]}"; do echo "$key ${per[$key]}"; done | sort |
+      awk '$1 != panel { if (line) print line; panel = $1; line = "  " $1 ":" } { line = line " " $2 " " $3 }
+           END { print line }'
+  fi
   [ -f "$PROBES/probes.jsonl" ] &&
     echo "probed runs: $(grep -o '"run": "[^"]*"' "$PROBES/probes.jsonl" | sort -u | grep -c .)"
   true
@@ -192,3 +208,5 @@ stop)
   exit 2
   ;;
 esac
+exit
+}
