@@ -9,6 +9,12 @@ rewrites 43), TDE's default networks and batch; rounds interleaved, medians prin
 
     python benchmarks/cyclegan_pairs.py                  # 16 pairs (a fit's ring), 100 steps
     python benchmarks/cyclegan_pairs.py --pairs 4 16 --obs 12 --act 3
+    python benchmarks/cyclegan_pairs.py --check-bits      # are the two bit for bit the same here?
+
+``--check-bits`` trains the pairs both ways (20 steps) at the shapes of Nav2D, DroneWind and
+Minitaur (TDE's default networks and batch, and the smoke configs': width 16, batch 32) and
+prints, per shape, whether every generator weight and every step's losses are equal
+(``torch.equal``). Where they are, fits (and so runs) are the same bits either way on this host.
 """
 
 from __future__ import annotations
@@ -40,6 +46,38 @@ def seconds(x_NMT: torch.Tensor, pairs: list[tuple[int, int]], keep: int, cfg: T
     return time.perf_counter() - t0
 
 
+def check_bits(steps: int = 20) -> None:
+    """Side by side against one at a time, bit for bit, at the shipped configs' shapes."""
+    for env, obs, act in (("Nav2D", 42, 2), ("DroneWind", 79, 3), ("Minitaur", 30, 8)):
+        dim, keep = 2 * obs + act + 1, obs + act
+        for width, batch in ((128, 128), (16, 32)):
+            cfg = replace(TDEConfig(), gan_steps=steps, gen_layers=(width, width), disc_layers=(width, width),
+                          batch_size=batch, log_every=5)
+            x_NMT = torch.randn(5, 300, dim, generator=torch.Generator().manual_seed(1))
+            pairs = [(0, 1), (1, 2), (2, 3), (3, 4), (4, 0)]
+            torch.manual_seed(2)
+            losses: dict[str, list[float]] = {}
+            logs = [LossLog(losses, "gan", cfg.log_every, tags={"pair": k}) for k in range(len(pairs))]
+            gens = train_cyclegans(x_NMT, pairs, keep, cfg, np.random.default_rng(3), logs, lambda *a: None)
+            torch.manual_seed(2)
+            rng = np.random.default_rng(3)
+            plain = [train_pair(x_NMT[i], x_NMT[j], keep, cfg, rng) for i, j in pairs]
+            pairs_of_nets = [([*g1.parameters(), *g2.parameters()], [*p1.parameters(), *p2.parameters()])
+                             for (g1, g2), (p1, p2, _) in zip(gens, plain, strict=True)]
+            same = all(torch.equal(a, b) for mine, theirs in pairs_of_nets
+                       for a, b in zip(mine, theirs, strict=True))
+            expected: dict[str, list[float]] = {}
+            for k, (_, _, step_losses) in enumerate(plain):
+                log = LossLog(expected, "gan", cfg.log_every, tags={"pair": k})
+                for values in step_losses:
+                    log.add(dict(zip(("g_adv", "cycle", "d"), values, strict=True)))
+                log.flush()
+            same_losses = list(losses.items()) == list(expected.items())
+            print(f"{env}: tau {dim}, width {width}, batch {batch}, {len(pairs)} pairs x {steps} steps: "
+                  f"weights {'equal' if same else 'DIFFER'}, losses {'equal' if same_losses else 'DIFFER'}",
+                  flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--pairs", type=int, nargs="+", default=[16])
@@ -48,8 +86,13 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100, help="CycleGAN steps per pair and round")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--check-bits", action="store_true", help="compare the two bit for bit instead of timing")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    if args.check_bits:
+        print(f"cpu: {hardware.cpu_model()} | torch {torch.__version__} | {args.threads} thread(s)")
+        check_bits()
+        return
     cfg = replace(TDEConfig(), gan_steps=args.steps)
     dim, keep = 2 * args.obs + args.act + 1, args.obs + args.act
     print(f"cpu: {hardware.cpu_model()} | torch {torch.__version__} | {args.threads} thread(s) | tau {dim}, "

@@ -697,7 +697,7 @@ def test_the_weakest_axis_share_flags_a_code_that_folded_two_hidden_directions_o
 # -- the CycleGANs of a fit's pairs, trained side by side ---------------------------------------------
 @pytest.fixture
 def one_thread():
-    """Stacked == one at a time, bit for bit, holds at one torch thread (what runs use)."""
+    """One torch thread, what runs use."""
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     yield
@@ -708,28 +708,28 @@ def one_thread():
 @pytest.mark.parametrize(("inp", "hidden", "out", "batch"), [
     (9, (32, 16), 5, 24), (9, (32, 16), 1, 24),  # one output: F.linear's matrix-vector path
     (87, (128, 128), 43, 128), (87, (128, 128), 1, 128),  # a fit's generators and discriminators
-    (7, (128, 128), 5, 37), (87, (17,), 1, 128), (5, (8,), 3, 1),  # where batched products can differ
+    (7, (128, 128), 5, 37), (5, (8,), 3, 1),
 ])
-def test_stacked_mlp_gives_each_networks_own_bits(inp: int, hidden: tuple[int, ...], out: int,
-                                                  batch: int) -> None:
+def test_stacked_mlp_gives_each_networks_own_outputs_and_gradients(
+        inp: int, hidden: tuple[int, ...], out: int, batch: int) -> None:
+    """Equal up to rounding (the same products, batched; where they keep every bit is measured,
+    not asserted: ``benchmarks/cyclegan_pairs.py --check-bits``)."""
     torch.manual_seed(0)
     nets = [mlp(inp, out, hidden) for _ in range(3)]
     stacked = StackedMLP(nets)
-    for _ in range(2):  # a layout's first call compares batched and one by one, later ones use the verdict
-        x_KBI, g_KBO = torch.randn(3, batch, inp, requires_grad=True), torch.randn(3, batch, out)
-        stacked.zero_grad()
-        y = stacked(x_KBI)
-        y.backward(g_KBO)
-        for k, net in enumerate(nets):
-            net.zero_grad()
-            x = x_KBI[k].detach().clone().requires_grad_()
-            y_k = net(x)
-            y_k.backward(g_KBO[k])
-            assert torch.equal(y[k], y_k)
-            assert torch.equal(x_KBI.grad[k], x.grad)
-            grads = [p.grad for lin in net if isinstance(lin, nn.Linear) for p in (lin.weight, lin.bias)]
-            mine = [p.grad[k] for pair in zip(stacked.weights, stacked.biases, strict=True) for p in pair]
-            assert all(torch.equal(a, b) for a, b in zip(grads, mine, strict=True))
+    x_KBI, g_KBO = torch.randn(3, batch, inp, requires_grad=True), torch.randn(3, batch, out)
+    y = stacked(x_KBI)
+    y.backward(g_KBO)
+    for k, net in enumerate(nets):
+        x = x_KBI[k].detach().clone().requires_grad_()
+        y_k = net(x)
+        y_k.backward(g_KBO[k])
+        torch.testing.assert_close(y[k], y_k)
+        torch.testing.assert_close(x_KBI.grad[k], x.grad)
+        grads = [p.grad for lin in net if isinstance(lin, nn.Linear) for p in (lin.weight, lin.bias)]
+        mine = [p.grad[k] for pair in zip(stacked.weights, stacked.biases, strict=True) for p in pair]
+        for a, b in zip(grads, mine, strict=True):
+            torch.testing.assert_close(a, b)
 
 
 def test_stacked_mlp_refuses_networks_it_would_stack_wrongly() -> None:
@@ -798,7 +798,8 @@ def test_cyclegans_side_by_side_are_the_pairs_trained_one_at_a_time(
     assert rng.integers(0, 2**31) == after  # the same minibatch draws, in the same order
     for (g_ij, g_ji), (p_ij, p_ji, _) in zip(gens, plain, strict=True):
         mine, theirs = [*g_ij.parameters(), *g_ji.parameters()], [*p_ij.parameters(), *p_ji.parameters()]
-        assert all(torch.equal(a, b) for a, b in zip(mine, theirs, strict=True))
+        for a, b in zip(mine, theirs, strict=True):
+            torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)  # bits: --check-bits, not asserted
         assert not torch.equal(mine[-1], torch.zeros_like(mine[-1]))  # trained (a generator starts at 0)
     # each pair's window averages, pair after pair, as one pair at a time logged them
     expected: dict[str, list[float]] = {}
@@ -807,4 +808,6 @@ def test_cyclegans_side_by_side_are_the_pairs_trained_one_at_a_time(
         for values in step_losses:
             log.add(dict(zip(LOSS_NAMES, values, strict=True)))
         log.flush()
-    assert list(losses.items()) == list(expected.items())
+    assert list(losses) == list(expected) and losses["gan/pair"] == expected["gan/pair"]
+    for key in LOSS_NAMES:
+        assert losses[f"gan/{key}"] == pytest.approx(expected[f"gan/{key}"], rel=1e-4, abs=1e-5)

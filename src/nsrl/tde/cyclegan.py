@@ -39,10 +39,11 @@ def train_cyclegans(
     transitions), side by side: fresh ``G_ij, G_ji, D_i, D_j`` per pair, trained together as
     stacked networks (:class:`~nsrl.tde.networks.StackedMLP`).
 
-    The pairs do not interact, and the result is, bit for bit, that of :func:`train_pair` on each
-    pair one after another: each pair's networks are drawn from torch's generator and its
-    minibatches from ``rng`` in the order one pair at a time draws them, and every product has
-    the bits of the one-pair product (``tests/test_tde.py``). Pair k's window-averaged losses go to
+    The pairs do not interact, and the result is that of :func:`train_pair` on each pair one after
+    another: each pair's networks are drawn from torch's generator and its minibatches from
+    ``rng`` in the order one pair at a time draws them (``tests/test_tde.py``), and the products
+    are the one-pair products, batched (bit for bit on the AMD host at the shipped configs'
+    shapes: :class:`~nsrl.tde.networks.StackedMLP`). Pair k's window-averaged losses go to
     ``logs[k]``. On the 2-core AMD host a fit's 16 pairs train 1.67x faster than one at a time
     (``benchmarks/cyclegan_pairs.py``; ``docs/tde.md``, "Speed").
     """
@@ -110,7 +111,7 @@ def train_pair(
     x_i: torch.Tensor, x_j: torch.Tensor, keep: int, cfg: TDEConfig, rng: np.random.Generator,
 ) -> tuple[Generator, Generator, list[tuple[float, float, float]]]:
     """Algorithm 1 step (1) for one pair, written plainly (``nn.Linear`` networks, one pair, every
-    gradient): the reference :func:`train_cyclegans` reproduces bit for bit, and the baseline of
+    gradient): the reference :func:`train_cyclegans` is checked against, and the baseline of
     ``benchmarks/cyclegan_pairs.py``. Returns the generators and each step's losses (:data:`LOSS_NAMES`)."""
     dim = x_i.shape[1]
     g_ij, g_ji = Generator(dim, keep, cfg.gen_layers), Generator(dim, keep, cfg.gen_layers)

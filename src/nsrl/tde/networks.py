@@ -9,7 +9,7 @@ transition alone (online, one step at a time) as inside a batch.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -117,75 +117,45 @@ class Discriminator(nn.Module):
         return self.net(x_BT).squeeze(-1)
 
 
-#: Per product and layout (shapes, strides, threads): whether the batched product gave the bits of
-#: the one-matrix-at-a-time products on this host (decided on the first call, then cached).
-_BATCHED_EXACT: dict[tuple[Any, ...], bool] = {}
-
-
-def _exact(key: tuple[Any, ...], batched: Callable[[], torch.Tensor],
-           one_by_one: Callable[[], torch.Tensor]) -> torch.Tensor:
-    """``one_by_one()`` (the reference bits), or ``batched()`` where that was seen to give the same
-    bits for this product and layout. The first call with a key computes both and compares them."""
-    full = (*key, torch.get_num_threads())
-    ok = _BATCHED_EXACT.get(full)
-    if ok is None:
-        ref = one_by_one()
-        _BATCHED_EXACT[full] = torch.equal(batched(), ref)
-        return ref
-    return batched() if ok else one_by_one()
-
-
-def _layout(*ts: torch.Tensor) -> tuple[Any, ...]:
-    return tuple((t.dtype, tuple(t.shape), t.stride()) for t in ts)
-
-
 class _StackedLinear(torch.autograd.Function):
-    """K linear maps on ``(K, B, in)`` at once, with the bits ``F.linear`` gives each alone.
+    """K linear maps on ``(K, B, in)`` at once: the products ``F.linear`` and its backward compute
+    for one matrix (``addmm`` on the weight's transposed view; ``g @ W``, ``g^T @ x``, ``g.sum(0)``)
+    done for K matrices by one batched call (``baddbmm``, ``bmm``, a sum over an axis).
 
-    Each product is the one ``F.linear`` and its backward compute for one matrix (``addmm`` on
-    the weight's transposed view forward; ``g @ W``, ``g^T @ x`` and ``g.sum(0)`` back), done
-    for K matrices by one batched call (``baddbmm``, ``bmm``, a sum over an axis) where that gives
-    the same bits, else one matrix at a time. Which it is depends on the shapes and the BLAS kernel
-    they get (e.g. one output: ``F.linear`` takes a matrix-vector path), so :func:`_exact` decides
-    per product and layout on the first call, comparing the two.
+    A layer with one output is the exception: ``F.linear`` computes it as a matrix-vector product,
+    whose bits a batched product does not give, so its forward goes one matrix at a time. On the
+    2-core AMD host (MKL, AVX2, one thread) the result is then that of the K networks alone, bit
+    for bit, at the shapes of every shipped config (``python benchmarks/cyclegan_pairs.py
+    --check-bits``); at other shapes, alignments, thread counts or hosts a batched product may
+    round differently in the last bits (it is the same computation).
     """
 
     @staticmethod
     def forward(ctx: Any, x_KBI: torch.Tensor, w_KOI: torch.Tensor, b_KO: torch.Tensor) -> torch.Tensor:
         ctx.save_for_backward(x_KBI, w_KOI)
-        return _exact(("fwd", *_layout(x_KBI, w_KOI, b_KO)),
-                      lambda: torch.baddbmm(b_KO.unsqueeze(1), x_KBI, w_KOI.transpose(1, 2)),
-                      lambda: torch.stack([F.linear(x, w, b)
-                                           for x, w, b in zip(x_KBI, w_KOI, b_KO, strict=True)]))
+        if w_KOI.shape[1] == 1:
+            return torch.stack([F.linear(x, w, b) for x, w, b in zip(x_KBI, w_KOI, b_KO, strict=True)])
+        return torch.baddbmm(b_KO.unsqueeze(1), x_KBI, w_KOI.transpose(1, 2))
 
     @staticmethod
     def backward(ctx: Any, g_KBO: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
         x_KBI, w_KOI = ctx.saved_tensors
         need_x, need_w, need_b = ctx.needs_input_grad
-        gx = gw = gb = None
-        if need_x:
-            gx = _exact(("gx", *_layout(g_KBO, w_KOI)), lambda: torch.bmm(g_KBO, w_KOI),
-                        lambda: torch.stack([g.mm(w) for g, w in zip(g_KBO, w_KOI, strict=True)]))
-        if need_w:
-            gw = _exact(("gw", *_layout(g_KBO, x_KBI)), lambda: torch.bmm(g_KBO.transpose(1, 2), x_KBI),
-                        lambda: torch.stack([g.t().mm(x) for g, x in zip(g_KBO, x_KBI, strict=True)]))
-        if need_b:
-            gb = _exact(("gb", *_layout(g_KBO)), lambda: g_KBO.sum(1),
-                        lambda: torch.stack([g.sum(0) for g in g_KBO]))
-        return gx, gw, gb
+        return (torch.bmm(g_KBO, w_KOI) if need_x else None,
+                torch.bmm(g_KBO.transpose(1, 2), x_KBI) if need_w else None,
+                g_KBO.sum(1) if need_b else None)
 
 
 class StackedMLP(nn.Module):
     """K MLPs of one shape (:func:`nsrl.nn.mlp`) as one: each layer's K weights stacked on a first
-    axis and applied to ``(K, B, in)`` in one batched product where that keeps the bits, so the
-    fixed cost of an op is paid once for K networks (the CycleGANs of a fit's task pairs, trained
-    side by side).
+    axis and applied to ``(K, B, in)`` in one batched product, so the fixed cost of an op is paid
+    once for K networks (the CycleGANs of a fit's task pairs, trained side by side).
 
-    Outputs and gradients are those of the K networks evaluated one at a time, bit for bit
-    (:class:`_StackedLinear`; ``tests/test_tde.py``). Unlike :class:`nsrl.agents.networks.EnsembleMLP`,
-    whose weights are drawn in its own layout, it starts from existing ``nn.Linear`` layers and
-    keeps their ``(out, in)`` layout, which is what reproduces their bits; :meth:`copy_to` writes
-    the trained weights back into them.
+    Outputs and gradients are those of the K networks evaluated one at a time (bit for bit where
+    :class:`_StackedLinear` says). Unlike :class:`nsrl.agents.networks.EnsembleMLP`, whose weights
+    are drawn in its own layout, it starts from existing ``nn.Linear`` layers and keeps their
+    ``(out, in)`` layout, which is what reproduces their bits; :meth:`copy_to` writes the trained
+    weights back into them.
     """
 
     def __init__(self, mlps: Sequence[nn.Sequential]) -> None:
