@@ -1,9 +1,9 @@
 """A fit's CycleGANs: K task pairs trained side by side (``train_cyclegans``: stacked networks,
-batched products where they keep the bits; what ``nsrl tde fit`` does) against the same K pairs
-trained one after another by the plain loop (``train_pair``: ``nn.Linear`` networks, as the code
-before stacking did).
+batched products; what ``nsrl tde fit`` does) against the same K pairs trained one after another
+by the plain loop (``train_pair``: ``nn.Linear`` networks, as the code before stacking did).
 
-Both give the same bits (``tests/test_tde.py``); this measures the time. Random
+Both are the same computation (``tests/test_tde.py``: equal up to rounding); this measures the
+time, and ``--check-bits`` whether the bits are the same on this host. Random
 normalised transitions of Nav2D's size (observation 42, action 2: tau of 87, the generator
 rewrites 43), TDE's default networks and batch; rounds interleaved, medians printed.
 
@@ -61,17 +61,14 @@ def check_bits(steps: int = 20) -> None:
             gens = train_cyclegans(x_NMT, pairs, keep, cfg, np.random.default_rng(3), logs, lambda *a: None)
             torch.manual_seed(2)
             rng = np.random.default_rng(3)
-            plain = [train_pair(x_NMT[i], x_NMT[j], keep, cfg, rng) for i, j in pairs]
+            expected: dict[str, list[float]] = {}
+            plain = [train_pair(x_NMT[i], x_NMT[j], keep, cfg, rng,
+                                LossLog(expected, "gan", cfg.log_every, tags={"pair": k}))
+                     for k, (i, j) in enumerate(pairs)]
             pairs_of_nets = [([*g1.parameters(), *g2.parameters()], [*p1.parameters(), *p2.parameters()])
                              for (g1, g2), (p1, p2, _) in zip(gens, plain, strict=True)]
             same = all(torch.equal(a, b) for mine, theirs in pairs_of_nets
                        for a, b in zip(mine, theirs, strict=True))
-            expected: dict[str, list[float]] = {}
-            for k, (_, _, step_losses) in enumerate(plain):
-                log = LossLog(expected, "gan", cfg.log_every, tags={"pair": k})
-                for values in step_losses:
-                    log.add(dict(zip(("g_adv", "cycle", "d"), values, strict=True)))
-                log.flush()
             same_losses = list(losses.items()) == list(expected.items())
             print(f"{env}: tau {dim}, width {width}, batch {batch}, {len(pairs)} pairs x {steps} steps: "
                   f"weights {'equal' if same else 'DIFFER'}, losses {'equal' if same_losses else 'DIFFER'}",

@@ -79,8 +79,9 @@ def rank_correlations(cells: list[tuple[np.ndarray, np.ndarray]], seed: int = 0,
         draws["pooled"].append(pooled_rho(sample))
         draws["within"].append(within_cell_rho(sample))
     alpha = (1 - stats.CONFIDENCE) / 2
-    out: dict[str, Any] = {"runs": int(sum(len(c[0]) for c in cells)), "cells": len(cells)}
-    varies = any(len(c[0]) >= 2 for c in cells)
+    varies = any(len(c[0]) >= 2 for c in cells)  # else every resample is the data itself
+    out: dict[str, Any] = {"runs": int(sum(len(c[0]) for c in cells)), "cells": len(cells),
+                           "resampled": varies}
     for name, point in (("pooled", pooled_rho(cells)), ("within", within_cell_rho(cells))):
         d = np.array(draws[name])
         d = d[~np.isnan(d)]
@@ -182,9 +183,8 @@ def main() -> None:
                 return "not defined (needs three runs whose r2_v and scores are not all tied)"
             return "not defined (needs a cell of two runs whose ranks differ)"
         if r["ci95"] is None:
-            one_each = not any(len(c[0]) >= 2 for c in cells)
-            why = ("one run per cell, nothing to resample within a cell" if one_each
-                   else "every resample is tied")
+            why = ("every resample is tied" if result["resampled"]
+                   else "one run per cell, nothing to resample within a cell")
             return f"{r['rho']:+.2f} (no interval: {why})"
         return f"{r['rho']:+.2f} [{r['ci95'][0]:+.2f}, {r['ci95'][1]:+.2f}]"
 

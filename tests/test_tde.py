@@ -794,7 +794,10 @@ def test_cyclegans_side_by_side_are_the_pairs_trained_one_at_a_time(
     after = rng.integers(0, 2**31)
     torch.manual_seed(5)
     rng = np.random.default_rng(7)
-    plain = [train_pair(x_NMT[i], x_NMT[j], keep, cfg, rng) for i, j in pairs]
+    expected: dict[str, list[float]] = {}
+    plain = [train_pair(x_NMT[i], x_NMT[j], keep, cfg, rng,
+                        LossLog(expected, "gan", cfg.log_every, tags={"pair": k}))
+             for k, (i, j) in enumerate(pairs)]
     assert rng.integers(0, 2**31) == after  # the same minibatch draws, in the same order
     for (g_ij, g_ji), (p_ij, p_ji, _) in zip(gens, plain, strict=True):
         mine, theirs = [*g_ij.parameters(), *g_ji.parameters()], [*p_ij.parameters(), *p_ji.parameters()]
@@ -802,12 +805,6 @@ def test_cyclegans_side_by_side_are_the_pairs_trained_one_at_a_time(
             torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)  # bits: --check-bits, not asserted
         assert not torch.equal(mine[-1], torch.zeros_like(mine[-1]))  # trained (a generator starts at 0)
     # each pair's window averages, pair after pair, as one pair at a time logged them
-    expected: dict[str, list[float]] = {}
-    for k, (_, _, step_losses) in enumerate(plain):
-        log = LossLog(expected, "gan", cfg.log_every, tags={"pair": k})
-        for values in step_losses:
-            log.add(dict(zip(LOSS_NAMES, values, strict=True)))
-        log.flush()
     assert list(losses) == list(expected) and losses["gan/pair"] == expected["gan/pair"]
     for key in LOSS_NAMES:
         assert losses[f"gan/{key}"] == pytest.approx(expected[f"gan/{key}"], rel=1e-4, abs=1e-5)

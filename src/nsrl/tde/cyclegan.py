@@ -94,9 +94,7 @@ def train_cyclegans(
         advance(k_pairs, fmt_means(means) if means else "")
     per_pair = torch.stack(values_T3K).permute(2, 0, 1).tolist()  # (K, T, 3)
     for log, values in zip(logs, per_pair, strict=True):
-        for step_values in values:
-            log.add(dict(zip(LOSS_NAMES, step_values, strict=True)))
-        log.flush()
+        log_steps(log, values)
     g_ij.copy_to(gens_ij)
     g_ji.copy_to(gens_ji)
     return list(zip(gens_ij, gens_ji, strict=True))
@@ -107,12 +105,21 @@ def train_cyclegans(
 LOSS_NAMES = ("g_adv", "cycle", "d")
 
 
+def log_steps(log: LossLog, step_losses: list[list[float]] | list[tuple[float, float, float]]) -> None:
+    """One pair's losses, step after step (:data:`LOSS_NAMES`), into its window averages."""
+    for values in step_losses:
+        log.add(dict(zip(LOSS_NAMES, values, strict=True)))
+    log.flush()
+
+
 def train_pair(
     x_i: torch.Tensor, x_j: torch.Tensor, keep: int, cfg: TDEConfig, rng: np.random.Generator,
+    log: LossLog | None = None,
 ) -> tuple[Generator, Generator, list[tuple[float, float, float]]]:
     """Algorithm 1 step (1) for one pair, written plainly (``nn.Linear`` networks, one pair, every
     gradient): the reference :func:`train_cyclegans` is checked against, and the baseline of
-    ``benchmarks/cyclegan_pairs.py``. Returns the generators and each step's losses (:data:`LOSS_NAMES`)."""
+    ``benchmarks/cyclegan_pairs.py``. Returns the generators and each step's losses (:data:`LOSS_NAMES`),
+    also written into ``log``'s window averages when given."""
     dim = x_i.shape[1]
     g_ij, g_ji = Generator(dim, keep, cfg.gen_layers), Generator(dim, keep, cfg.gen_layers)
     d_i, d_j = Discriminator(dim, cfg.disc_layers), Discriminator(dim, cfg.disc_layers)
@@ -134,6 +141,8 @@ def train_pair(
         d_loss.backward()
         opt_d.step()
         losses.append((float(adv.detach()), float(con.detach()), float(d_loss.detach())))
+    if log is not None:
+        log_steps(log, losses)
     return g_ij, g_ji, losses
 
 
