@@ -358,6 +358,31 @@ def test_dry_run_says_what_would_run_and_writes_nothing(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_dry_run_prices_the_runs_left_from_the_finished_runs_wall_times(tmp_path, capsys):
+    """Each panel and agent's runs left times the median ``wall_s`` of its finished runs' ``end``
+    records; a group none of whose runs has finished is counted but not priced."""
+    from nsrl.experiments import provenance
+
+    out = tmp_path / "rep"
+    runs = plan(["fig8"], "smoke", out)["fig8"]["drone"]
+    sac = [r for r in runs if r.config.agent == "sac"]
+    assert len(sac) >= 4
+    finished = sac[:3]
+    fake_finished_runs(finished, lambda r: 1.0)
+    for r, wall in zip(finished, (100.0, 900.0, 200.0), strict=True):
+        provenance.record(r.out, "start")
+        provenance.record(r.out, "end", step=r.config.train.steps, wall_s=wall)
+    assert main(["reproduce", "fig8", "--budget", "smoke", "--out", str(out), "--dry-run"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    left = len(sac) - 3
+    others = len(runs) - len(sac)
+    panel = next(line for line in lines if line.startswith("  drone: "))
+    assert f"sac {left} x 200 s" in panel  # the median, not the mean
+    assert "oracle" in panel and "(none finished)" in panel
+    assert lines[-1] == (f"about {left * 200 / 3600:.1f} core-hours left (an estimate: one core a run,"
+                         f" TDE fits not counted; {others} runs not priced (no finished run of their group))")
+
+
 def test_a_reproduce_folder_names_the_shipped_sweep_files_wherever_nsrl_is_installed(tmp_path):
     from nsrl.experiments.reproduce.plan import SHIPPED, configs_id
 

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import statistics
 import tomllib
+from collections import defaultdict
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from nsrl.errors import UsageError
+from nsrl.experiments import provenance
 from nsrl.experiments.config import read_settings
 from nsrl.experiments.reproduce.claims import FIGURES
 from nsrl.experiments.sweep import (
@@ -74,6 +77,46 @@ def plan(figs: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR
     return result
 
 
+def end_wall_s(run: SweepRun) -> float | None:
+    """The training wall time of a finished run, from its last ``end`` record (it adds up a resumed
+    run's stretches; the TDE fit before training is not in it); ``None`` if it has not finished."""
+    ends = [r for r in provenance.read(run.out) if r.get("event") == "end" and "wall_s" in r]
+    return float(ends[-1]["wall_s"]) if ends and status(run) == "done" else None
+
+
+def cost_left(runs: list[SweepRun]) -> list[str]:
+    """An estimate of the wall time the runs left need, one core each: for each panel and agent (and
+    step target), the runs left times the median training wall time of that group's finished runs.
+    A run cut off counts whole; a group with no finished run is not priced, and the lines say so
+    (nothing at all before any run has finished)."""
+    groups: dict[tuple[str, str, int], list[SweepRun]] = defaultdict(list)
+    for r in runs:
+        groups[(r.out.parent.name, r.config.agent, r.config.train.steps)].append(r)
+    per_panel: dict[str, list[str]] = defaultdict(list)
+    total_s, unpriced, priced = 0.0, 0, 0
+    for (panel, agent, _), rs in sorted(groups.items()):
+        left = sum(status(r) != "done" for r in rs)
+        walls = [w for w in map(end_wall_s, rs) if w is not None]
+        if not left:
+            continue
+        if walls:
+            median = statistics.median(walls)
+            total_s += left * median
+            priced += left
+            per_panel[panel].append(f"{agent} {left} x {median:.0f} s")
+        else:
+            unpriced += left
+            per_panel[panel].append(f"{agent} {left} (none finished)")
+    if not priced:
+        return []
+    lines = ["left, per panel and agent: runs x the median training wall time of its finished runs:"]
+    lines += [f"  {panel}: {', '.join(parts)}" for panel, parts in per_panel.items()]
+    tail = f"; {unpriced} runs not priced (no finished run of their group)" if unpriced else ""
+    lines.append(f"about {total_s / 3600:.1f} core-hours left (an estimate: one core a run, TDE fits"
+                 f" not counted{tail})")
+    return lines
+
+
 SHIPPED = "nsrl's shipped sweep files"
 
 
@@ -128,6 +171,7 @@ def describe(names: list[str], budget: str, out: Path, config_dir: Path = CONFIG
             unique.update({r.out: r for r in runs})
     todo = sum(status(r) != "done" for r in unique.values())
     lines.append(f"{len(unique)} distinct runs (figures share some), {todo} to train, under {out / 'runs'}")
+    lines.extend(cost_left(list(unique.values())))
     if agents is not None:
         now = only_agents(unique, agents)
         lines.append(f"--agents {','.join(agents)}: {sum(status(r) != 'done' for r in now.values())} of them"
