@@ -29,7 +29,7 @@ import torch
 
 from nsrl import hardware
 from nsrl.tde.config import TDEConfig
-from nsrl.tde.cyclegan import train_cyclegans, train_pair
+from nsrl.tde.cyclegan import train_cyclegans, train_pairs
 from nsrl.tde.loss_log import LossLog
 
 
@@ -41,8 +41,7 @@ def seconds(x_NMT: torch.Tensor, pairs: list[tuple[int, int]], keep: int, cfg: T
         logs = [LossLog({}, "gan", cfg.log_every) for _ in pairs]
         train_cyclegans(x_NMT, pairs, keep, cfg, rng, logs, lambda *a: None)
     else:
-        for i, j in pairs:
-            train_pair(x_NMT[i], x_NMT[j], keep, cfg, rng)
+        train_pairs(x_NMT, pairs, keep, cfg, rng)
     return time.perf_counter() - t0
 
 
@@ -60,11 +59,8 @@ def check_bits(steps: int = 20) -> None:
             logs = [LossLog(losses, "gan", cfg.log_every, tags={"pair": k}) for k in range(len(pairs))]
             gens = train_cyclegans(x_NMT, pairs, keep, cfg, np.random.default_rng(3), logs, lambda *a: None)
             torch.manual_seed(2)
-            rng = np.random.default_rng(3)
             expected: dict[str, list[float]] = {}
-            plain = [train_pair(x_NMT[i], x_NMT[j], keep, cfg, rng,
-                                LossLog(expected, "gan", cfg.log_every, tags={"pair": k}))
-                     for k, (i, j) in enumerate(pairs)]
+            plain = train_pairs(x_NMT, pairs, keep, cfg, np.random.default_rng(3), expected)
             pairs_of_nets = [([*g1.parameters(), *g2.parameters()], [*p1.parameters(), *p2.parameters()])
                              for (g1, g2), (p1, p2, _) in zip(gens, plain, strict=True)]
             same = all(torch.equal(a, b) for mine, theirs in pairs_of_nets

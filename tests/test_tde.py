@@ -23,7 +23,7 @@ from nsrl.errors import OneLineParser, UsageError
 from nsrl.experiments.config import RunConfig, from_dict
 from nsrl.nn import mlp
 from nsrl.tde import TDEConfig, TDEModel, collect_task_data, fit_tde, probe
-from nsrl.tde.cyclegan import LOSS_NAMES, train_cyclegans, train_pair
+from nsrl.tde.cyclegan import LOSS_NAMES, train_cyclegans, train_pairs
 from nsrl.tde.data import TaskSwitcher
 from nsrl.tde.filter import VFilter
 from nsrl.tde.fit import choose_pairs, config_from_dict, new_model
@@ -795,9 +795,7 @@ def test_cyclegans_side_by_side_are_the_pairs_trained_one_at_a_time(
     torch.manual_seed(5)
     rng = np.random.default_rng(7)
     expected: dict[str, list[float]] = {}
-    plain = [train_pair(x_NMT[i], x_NMT[j], keep, cfg, rng,
-                        LossLog(expected, "gan", cfg.log_every, tags={"pair": k}))
-             for k, (i, j) in enumerate(pairs)]
+    plain = train_pairs(x_NMT, pairs, keep, cfg, rng, expected)
     assert rng.integers(0, 2**31) == after  # the same minibatch draws, in the same order
     for (g_ij, g_ji), (p_ij, p_ji, _) in zip(gens, plain, strict=True):
         mine, theirs = [*g_ij.parameters(), *g_ji.parameters()], [*p_ij.parameters(), *p_ji.parameters()]

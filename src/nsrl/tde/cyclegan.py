@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,7 +105,7 @@ def train_cyclegans(
 LOSS_NAMES = ("g_adv", "cycle", "d")
 
 
-def log_steps(log: LossLog, step_losses: list[list[float]] | list[tuple[float, float, float]]) -> None:
+def log_steps(log: LossLog, step_losses: Sequence[Sequence[float]]) -> None:
     """One pair's losses, step after step (:data:`LOSS_NAMES`), into its window averages."""
     for values in step_losses:
         log.add(dict(zip(LOSS_NAMES, values, strict=True)))
@@ -144,6 +144,18 @@ def train_pair(
     if log is not None:
         log_steps(log, losses)
     return g_ij, g_ji, losses
+
+
+def train_pairs(
+    x_NMT: torch.Tensor, pairs: list[tuple[int, int]], keep: int, cfg: TDEConfig, rng: np.random.Generator,
+    losses: dict[str, list[float]] | None = None,
+) -> list[tuple[Generator, Generator, list[tuple[float, float, float]]]]:
+    """:func:`train_pair` on each pair, one after another: the plain counterpart of
+    :func:`train_cyclegans` (the same arguments; pair k's window averages, tagged ``pair`` k, go
+    to ``losses`` when given)."""
+    return [train_pair(x_NMT[i], x_NMT[j], keep, cfg, rng,
+                       None if losses is None else LossLog(losses, "gan", cfg.log_every, tags={"pair": k}))
+            for k, (i, j) in enumerate(pairs)]
 
 
 @torch.no_grad()

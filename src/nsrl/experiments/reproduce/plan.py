@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import statistics
 import tomllib
-from collections import defaultdict
+from collections import Counter, defaultdict
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -78,10 +78,10 @@ def plan(figs: list[str], budget: str, out: Path, config_dir: Path = CONFIG_DIR
 
 
 def end_wall_s(run: SweepRun) -> float | None:
-    """The training wall time of a finished run, from its last ``end`` record (it adds up a resumed
-    run's stretches; the TDE fit before training is not in it); ``None`` if it has not finished."""
+    """The training wall time in a run's last ``end`` record (it adds up a resumed run's stretches;
+    the TDE fit before training is not in it); ``None`` without one."""
     ends = [r for r in provenance.read(run.out) if r.get("event") == "end" and "wall_s" in r]
-    return float(ends[-1]["wall_s"]) if ends and status(run) == "done" else None
+    return float(ends[-1]["wall_s"]) if ends else None
 
 
 def cost_left(runs: list[SweepRun]) -> list[str]:
@@ -89,24 +89,26 @@ def cost_left(runs: list[SweepRun]) -> list[str]:
     step target), the runs left times the median training wall time of that group's finished runs.
     A run cut off counts whole; a group with no finished run is not priced, and the lines say so
     (nothing at all before any run has finished)."""
-    groups: dict[tuple[str, str, int], list[SweepRun]] = defaultdict(list)
+    walls: dict[tuple[str, str, int], list[float]] = defaultdict(list)
+    left: Counter[tuple[str, str, int]] = Counter()
     for r in runs:
-        groups[(r.out.parent.name, r.config.agent, r.config.train.steps)].append(r)
+        group = (r.out.parent.name, r.config.agent, r.config.train.steps)
+        if status(r) != "done":
+            left[group] += 1
+        elif (wall := end_wall_s(r)) is not None:
+            walls[group].append(wall)
     per_panel: dict[str, list[str]] = defaultdict(list)
     total_s, unpriced, priced = 0.0, 0, 0
-    for (panel, agent, _), rs in sorted(groups.items()):
-        left = sum(status(r) != "done" for r in rs)
-        walls = [w for w in map(end_wall_s, rs) if w is not None]
-        if not left:
-            continue
-        if walls:
-            median = statistics.median(walls)
-            total_s += left * median
-            priced += left
-            per_panel[panel].append(f"{agent} {left} x {median:.0f} s")
+    for group, n in sorted(left.items()):
+        panel, agent, _ = group
+        if walls[group]:
+            median = statistics.median(walls[group])
+            total_s += n * median
+            priced += n
+            per_panel[panel].append(f"{agent} {n} x {median:.0f} s")
         else:
-            unpriced += left
-            per_panel[panel].append(f"{agent} {left} (none finished)")
+            unpriced += n
+            per_panel[panel].append(f"{agent} {n} (none finished)")
     if not priced:
         return []
     lines = ["left, per panel and agent: runs x the median training wall time of its finished runs:"]
