@@ -15,7 +15,7 @@ from nsrl.agents.buffers import Batch
 from nsrl.agents.sac import SACConfig, SACLearner
 from nsrl.errors import UsageError
 
-CFG = SACConfig(hidden_sizes=[32, 32], batch_size=16)
+CFG = SACConfig(hidden_sizes=[32, 32], batch_size=32)  # a multiple of 32: docs/performance.md
 
 
 @pytest.fixture(autouse=True)
@@ -33,7 +33,7 @@ def gens(seeds):
     return [torch.Generator().manual_seed(s) for s in seeds]
 
 
-def seed_batch(seed: int, step: int, b: int = 16, obs: int = 5, act: int = 2) -> list[torch.Tensor]:
+def seed_batch(seed: int, step: int, b: int = 32, obs: int = 5, act: int = 2) -> list[torch.Tensor]:
     g = torch.Generator().manual_seed(seed * 1000 + step)
     return [torch.randn(b, obs, generator=g), torch.rand(b, act, generator=g) * 2 - 1,
             torch.randn(b, generator=g), torch.randn(b, obs, generator=g),
@@ -235,7 +235,7 @@ def test_a_failing_seed_ends_alone_and_the_others_go_on_exactly(tmp_path):
     how = {2: ("crash", 150), 3: ("nan", 250)}
     opts = dict(agent="sac", steps=400, env={"hidden": ["m=0.5:2.0"]},
                 train={"checkpoint_every": 200, "eval_every": 0, "threads": 1},
-                sac={"hidden_sizes": [16], "batch_size": 16, "learning_starts": 100})
+                sac={"hidden_sizes": [16], "batch_size": 32, "learning_starts": 100})
     with pytest.raises(RunsFailed) as e:
         api.train(lambda: Faulty(how), seeds=[1, 2, 3, 4], out=tmp_path / "p", **opts)
     text = str(e.value)
